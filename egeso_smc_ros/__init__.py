@@ -1,0 +1,1 @@
+"""EGESO-based sliding mode control of a single-link flexible manipulator."""

@@ -1,0 +1,32 @@
+"""ament_python package egeso_smc_ros."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "egeso_smc_ros"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "test.*", "bench"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{package_name}"]),
+        (f"share/{package_name}", ["package.xml"]),
+        (f"share/{package_name}/config", glob("config/*.yaml")),
+        (f"share/{package_name}/config/scenarios", glob("config/scenarios/*.yaml")),
+        (f"share/{package_name}/launch", glob("launch/*.launch.py")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="egeso_smc_ros developers",
+    maintainer_email="egeso-smc-ros@example.org",
+    description="EGESO-based sliding mode control of a single-link flexible manipulator "
+    "(Bhaskarwar et al. 2022) with the GESOBC, EGESOBC and LESOSMC baselines.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "reproduce = egeso_smc_ros.reproduce:main",
+        ],
+    },
+)
