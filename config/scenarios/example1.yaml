@@ -12,6 +12,7 @@ disturbance: {type: step, time: 6.0, final: 3.0}
 horizon: 12.0
 step: 0.001
 mode: continuous
+transient_end: 6.0     # overshoot and settling time before the disturbance
 controllers:
   gesobc:
     label: GESOBC

@@ -10,6 +10,7 @@ disturbance: {type: exp_transient, start: 5.0, amplitude: 5.0, time_constant: 2.
 horizon: 20.0
 step: 0.001
 mode: continuous
+transient_end: 5.0     # overshoot and settling time before the disturbance
 controllers:
   gesobc:
     label: GESOBC
