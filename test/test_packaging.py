@@ -1,0 +1,149 @@
+"""The ``ros2 run`` path: colcon installs every console script under lib/egeso_smc_ros/.
+
+``ros2 run PKG EXE`` resolves ``get_package_prefix(PKG)`` through the ament index and runs
+``PREFIX/lib/PKG/EXE``. ros2cli is not available here, so this test does the same two steps
+by hand on a fresh ``colcon build`` into a temporary folder.
+"""
+
+from __future__ import annotations
+
+import configparser
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def console_scripts() -> list[str]:
+    """Executable names declared in setup.py's console_scripts."""
+    text = (ROOT / "setup.py").read_text()
+    block = text[text.index('"console_scripts"') :]
+    block = block[: block.index("]")]
+    return re.findall(r'"([a-z_]+) = egeso_smc_ros', block)
+
+
+def test_setup_cfg_installs_scripts_where_ros2_run_looks() -> None:
+    cfg = configparser.ConfigParser()
+    cfg.read(ROOT / "setup.cfg")
+    assert cfg["develop"]["script_dir"] == "$base/lib/egeso_smc_ros"
+    assert cfg["install"]["install_scripts"] == "$base/lib/egeso_smc_ros"
+    assert (ROOT / "resource" / "egeso_smc_ros").is_file()
+
+
+def test_package_xml_declares_dependencies() -> None:
+    xml = (ROOT / "package.xml").read_text()
+    assert '<package format="3">' in xml
+    for dep in (
+        "rclpy",
+        "std_msgs",
+        "sensor_msgs",
+        "diagnostic_msgs",
+        "rosgraph_msgs",
+        "python3-numpy",
+        "python3-scipy",
+    ):
+        assert f"<exec_depend>{dep}</exec_depend>" in xml, dep
+    assert "<test_depend>python3-pytest</test_depend>" in xml
+    assert "<build_type>ament_python</build_type>" in xml
+
+
+@pytest.mark.slow
+def test_colcon_build_installs_every_executable(tmp_path: Path) -> None:
+    colcon = shutil.which("colcon")
+    if colcon is None:
+        pytest.fail("colcon is not installed (scripts/setup_venv.sh installs it)")
+    # Build from a copy so that the build never writes into the source tree.
+    src = tmp_path / "src" / "egeso_smc_ros"
+    shutil.copytree(
+        ROOT, src, ignore=shutil.ignore_patterns(".venv", ".git", "build", "install", "log", "out")
+    )
+    build = subprocess.run(
+        [
+            colcon,
+            "--log-base",
+            str(tmp_path / "log"),
+            "build",
+            "--base-paths",
+            str(tmp_path / "src"),
+            "--build-base",
+            str(tmp_path / "build"),
+            "--install-base",
+            str(tmp_path / "install"),
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert build.returncode == 0, build.stdout + build.stderr
+    prefix = tmp_path / "install" / "egeso_smc_ros"
+    env = dict(os.environ)
+    env["AMENT_PREFIX_PATH"] = f"{prefix}:{env.get('AMENT_PREFIX_PATH', '')}"
+    site = prefix / "lib" / f"python{sys.version_info.major}.{sys.version_info.minor}" / "site-packages"
+    env["PYTHONPATH"] = f"{site}:{env.get('PYTHONPATH', '')}"
+    # What ros2 run does: the ament index gives the prefix, the executable is under lib/PKG/.
+    lookup = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "from ament_index_python.packages import get_package_prefix as g; print(g('egeso_smc_ros'))",
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert lookup.returncode == 0, lookup.stderr
+    found = Path(lookup.stdout.strip())
+    assert found == prefix
+    names = console_scripts()
+    assert "reproduce" in names
+    for name in names:
+        exe = found / "lib" / "egeso_smc_ros" / name
+        assert exe.is_file() and os.access(exe, os.X_OK), f"{exe} missing or not executable"
+        run = subprocess.run([str(exe), "--help"], env=env, capture_output=True, text=True, timeout=60)
+        assert run.returncode == 0, f"{name} --help failed: {run.stderr}"
+        assert "usage" in run.stdout.lower(), run.stdout
+    # Installed data: scenarios and parameters are found from the install share folder.
+    share = found / "share" / "egeso_smc_ros"
+    assert (share / "package.xml").is_file()
+    assert {p.stem for p in (share / "config" / "scenarios").glob("*.yaml")} >= {
+        "example1",
+        "example2",
+        "slfm",
+    }
+    imported = subprocess.run(
+        [sys.executable, "-c", "import egeso_smc_ros, sys; print(egeso_smc_ros.__file__)"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=tmp_path,
+    )
+    assert str(site) in imported.stdout, imported.stdout + imported.stderr
+    # The installed command finds its scenario through the install prefix, not the source tree.
+    out = tmp_path / "t1.json"
+    run = subprocess.run(
+        [
+            str(found / "lib" / "egeso_smc_ros" / "reproduce"),
+            "table1",
+            "--controllers",
+            "gesobc",
+            "--json",
+            str(out),
+        ],
+        env={**env, "EGESO_SCENARIO_PATH": ""},
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+    )
+    assert run.returncode == 0, run.stderr
+    assert "GESOBC" in json.loads(out.read_text())["controllers"]
