@@ -112,11 +112,25 @@ class ExtendedStateObserver:
         """Dimension of the extended state, n + 1 + k_d."""
         return self.Ag.shape[0]
 
-    def initial_state(self, x_hat0: object | None = None) -> np.ndarray:
-        """Extended state with x-hat(0) = ``x_hat0`` (default zero) and zero disturbance states."""
+    def initial_state(self, x_hat0: object | None = None, y0: float | None = None) -> np.ndarray:
+        """Extended state at start, disturbance states zero.
+
+        ``x_hat0`` is ``None`` or ``"zero"`` (x-hat(0) = 0), ``"output"`` (the least-norm
+        x-hat(0) with C x-hat(0) = ``y0``, the first measurement) or an explicit vector.
+        """
         z = np.zeros(self.n)
-        if x_hat0 is not None:
-            z[: self.plant.n] = as_matrix(x_hat0, "observer.initial_state", (self.plant.n, 1))[:, 0]
+        if x_hat0 is None or (isinstance(x_hat0, str) and x_hat0 == "zero"):
+            return z
+        if isinstance(x_hat0, str):
+            if x_hat0 != "output":
+                raise ConfigurationError(
+                    f"observer.initial_state: unknown {x_hat0!r} (known: zero, output, or a list)"
+                )
+            if y0 is None or not np.isfinite(y0):
+                raise ConfigurationError("observer.initial_state: 'output' needs a finite first measurement")
+            z[: self.plant.n] = np.linalg.pinv(self.plant.C)[:, 0] * y0
+            return z
+        z[: self.plant.n] = as_matrix(x_hat0, "observer.initial_state", (self.plant.n, 1))[:, 0]
         return z
 
     def derivative(self, z: np.ndarray, u: float, y: float) -> np.ndarray:

@@ -132,7 +132,7 @@ class Scenario:
         spec = self.controller_spec(key)
         where = f"{self.source}: controllers.{key}"
         try:
-            observer, controller, x_hat0 = build_controller(self.plant, self.saturation, spec, self.x0)
+            observer, controller, x_hat0 = build_controller(self.plant, self.saturation, spec)
         except ConfigurationError as exc:
             raise ConfigurationError(f"{where}.{exc}") from None
         return ClosedLoop(
@@ -213,8 +213,8 @@ def _surface(plant: LinearPlant, spec: object, where: str) -> SlidingSurface:
 
 
 def _observer(
-    plant: LinearPlant, spec: object, default_k_d: str | int, x0: np.ndarray, where: str
-) -> tuple[ExtendedStateObserver, np.ndarray | None]:
+    plant: LinearPlant, spec: object, default_k_d: str | int, where: str
+) -> tuple[ExtendedStateObserver, str | np.ndarray]:
     spec = _check_keys(spec, {"k_d", "poles", "gain", "initial_state"}, where)
     k_d_spec = spec.get("k_d", default_k_d)
     with warnings.catch_warnings():
@@ -231,19 +231,21 @@ def _observer(
         poles = [poles] * ng  # one number: every pole there, as the paper's "all at -5"
     observer = ExtendedStateObserver(plant, k_d, poles=poles, gain=spec.get("gain"))
     init = spec.get("initial_state", "zero")
-    if init == "zero":
-        x_hat0 = None
-    elif init == "output":
-        # Least-norm x-hat(0) consistent with the first measurement: C x-hat(0) = y(0).
-        x_hat0 = (np.linalg.pinv(plant.C) * plant.output(x0))[:, 0]
+    x_hat0: str | np.ndarray
+    if isinstance(init, str):
+        if init not in ("zero", "output"):
+            raise ConfigurationError(
+                f"{where}.initial_state: unknown {init!r} (known: zero, output, or a list)"
+            )
+        x_hat0 = init  # "output" is resolved from the first measurement y(0)
     else:
         x_hat0 = as_matrix(init, f"{where}.initial_state", (plant.n, 1))[:, 0]
     return observer, x_hat0
 
 
 def build_controller(
-    plant: LinearPlant, saturation: Saturation, spec: Mapping[str, Any], x0: np.ndarray
-) -> tuple[ExtendedStateObserver, Controller, np.ndarray | None]:
+    plant: LinearPlant, saturation: Saturation, spec: Mapping[str, Any]
+) -> tuple[ExtendedStateObserver, Controller, str | np.ndarray]:
     """Observer, controller and x-hat(0) from one controller spec (see the scenario files)."""
     kind = spec.get("type") if isinstance(spec, Mapping) else None
     if kind not in CONTROLLER_TYPES:
@@ -251,7 +253,7 @@ def build_controller(
         raise ConfigurationError(f"type: unknown controller type {kind!r} (known: {known})")
     _check_keys(spec, _CONTROLLER_KEYS[kind], str(kind))
     default_k_d: str | int = "auto" if kind in ("egesobc", "proposed") else 0
-    observer, x_hat0 = _observer(plant, spec.get("observer", {}), default_k_d, x0, "observer")
+    observer, x_hat0 = _observer(plant, spec.get("observer", {}), default_k_d, "observer")
     reading = str(spec.get("disturbance_derivative", "estimate_rate"))
     controller: Controller
     if kind in ("gesobc", "egesobc"):

@@ -4,39 +4,31 @@ Two modes:
 
 - ``continuous``: plant, observer and controller dynamics integrated together by classical RK4
   (MATLAB's ode4), the controller evaluated at every stage, as the paper's Simulink models did.
-- ``sampled``: the plant is integrated by RK4 with the input held (zero-order hold) over each
-  sample period; the observer and the controller are stepped exactly (ZOH) at the sample
-  instants. This is what the ROS nodes do.
+- ``sampled``: the plant is integrated by RK4 with the input u and the external disturbance w
+  held (zero-order hold) over each sample period; the observer and the controller are stepped
+  exactly (ZOH) at the sample instants. This is what the ROS nodes do (:mod:`.sampled`).
 
 A trajectory that leaves the finite range stops the run; the result records when.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .controllers import Controller, ControlOutput
 from .errors import ConfigurationError
+from .integrators import rk4_step  # noqa: F401  (re-exported: simulation.rk4_step)
 from .metrics import overshoot, performance_indices, settling_time
 from .observer import Estimate, ExtendedStateObserver
 from .plant import LinearPlant
 from .profiles import Constant, Profile
+from .sampled import SampledController, SampledObserver, SampledPlant, sample_time
 
 SIMULATION_MODES = ("continuous", "sampled")
 #: Any state beyond this magnitude counts as divergence (well before float overflow).
 DIVERGENCE_BOUND = 1e12
-
-
-def rk4_step(f: Callable[[float, np.ndarray], np.ndarray], t: float, x: np.ndarray, h: float) -> np.ndarray:
-    """One classical fourth-order Runge-Kutta step (ode4)."""
-    k1 = f(t, x)
-    k2 = f(t + 0.5 * h, x + 0.5 * h * k1)
-    k3 = f(t + 0.5 * h, x + 0.5 * h * k2)
-    k4 = f(t + h, x + h * k3)
-    return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
 @dataclass
@@ -52,7 +44,8 @@ class ClosedLoop:
     x0
         Plant initial state.
     x_hat0
-        Observer initial state estimate x-hat(0) (disturbance states start at zero).
+        Observer start: ``None``/``"zero"``, ``"output"`` (C x-hat(0) = y(0)) or a vector
+        (disturbance states start at zero).
     """
 
     plant: LinearPlant
@@ -61,14 +54,14 @@ class ClosedLoop:
     setpoint: Profile = field(default_factory=Constant)
     disturbance: Profile = field(default_factory=Constant)
     x0: np.ndarray | None = None
-    x_hat0: np.ndarray | None = None
+    x_hat0: np.ndarray | str | None = None
 
     def initial_states(self) -> tuple[np.ndarray, np.ndarray]:
         n = self.plant.n
         x0 = np.zeros(n) if self.x0 is None else np.asarray(self.x0, dtype=float).reshape(n)
         if not np.all(np.isfinite(x0)):
             raise ConfigurationError("initial_state: contains non-finite entries")
-        return x0, self.observer.initial_state(self.x_hat0)
+        return x0, self.observer.initial_state(self.x_hat0, self.plant.output(x0))
 
 
 @dataclass
@@ -224,13 +217,12 @@ def simulate(
     plant, observer, controller = loop.plant, loop.observer, loop.controller
     n, nz = plant.n, observer.n
     x, z = loop.initial_states()
-    y0 = plant.output(x)
-    zeta = controller.reset(0.0, observer.estimate(z, y0), loop.setpoint(0.0))
     rec = _Recorder(steps + 1, n, nz)
     diverged_at: float | None = None
     C = plant.C[0]
 
     if mode == "continuous":
+        zeta = controller.reset(0.0, observer.estimate(z, plant.output(x)), loop.setpoint(0.0))
         nzeta = len(zeta)
 
         def evaluate(t: float, X: np.ndarray) -> tuple[np.ndarray, ControlOutput, Estimate, float]:
@@ -249,7 +241,7 @@ def simulate(
 
         X = np.concatenate([x, z, zeta])
         for k in range(steps + 1):
-            t = k * dt
+            t = sample_time(k, dt)
             if _diverged(X):
                 diverged_at = t
                 break
@@ -265,27 +257,24 @@ def simulate(
             k4 = f(t + h, X + h * k3)
             X = X + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
     else:
-        h = dt / int(plant_substeps)
+        sampled_plant = SampledPlant(plant, x, plant_substeps)
+        sampled_observer = SampledObserver(observer, loop.x_hat0, dt)
+        sampled_controller = SampledController(controller, dt)
+        u = 0.0
         for k in range(steps + 1):
-            t = k * dt
-            if _diverged(x, z, zeta):
+            t = sample_time(k, dt)
+            x = sampled_plant.x
+            if _diverged(x, sampled_observer.z if sampled_observer.started else x):
                 diverged_at = t
                 break
-            y = float(C @ x)
-            est = observer.estimate(z, y)
-            r = loop.setpoint(t)
-            out = controller.output(t, zeta, est, r)
-            w = loop.disturbance(t)
-            rec.add(t, x, z, y, r, w, plant.disturbance(x, w), out, est)
+            y = sampled_plant.output()
+            est = sampled_observer.update(y, u)
+            r, w = loop.setpoint(t), loop.disturbance(t)
+            out = sampled_controller.update(t, est, r)
+            assert sampled_observer.z is not None
+            rec.add(t, x, sampled_observer.z, y, r, w, sampled_plant.disturbance(w), out, est)
             if k == steps:
                 break
             u = out.u
-
-            def f_plant(s: float, xs: np.ndarray, u: float = u) -> np.ndarray:
-                return plant.derivative(xs, u, loop.disturbance(s))
-
-            for j in range(int(plant_substeps)):
-                x = rk4_step(f_plant, t + j * h, x, h)
-            z = observer.step(z, u, y, dt)
-            zeta = controller.step(zeta, est, dt)
+            sampled_plant.step(u, w, dt)
     return rec.result(mode, controller.name, n, diverged_at)

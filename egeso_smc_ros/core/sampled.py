@@ -1,0 +1,121 @@
+"""Sampled-data building blocks: what each ROS node runs, one sample at a time.
+
+The sampled mode of :func:`~.simulation.simulate` is built from these three classes, and the
+plant simulator, observer and controller nodes each hold one of them, so a lockstep run over
+ROS computes exactly the same numbers as the core.
+
+Sample k happens at t_k = :func:`sample_time` (k, dt). Over [t_k, t_k+1) the plant input u_k and
+the external disturbance w_k are held (zero-order hold).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .controllers import Controller, ControlOutput
+from .errors import ConfigurationError
+from .integrators import rk4_step
+from .observer import Estimate, ExtendedStateObserver
+from .plant import LinearPlant
+
+NANOSECONDS = 1_000_000_000
+
+
+def period_ns(dt: float) -> int:
+    """A sample period in integer nanoseconds (the resolution of a ROS stamp)."""
+    ns = round(dt * NANOSECONDS)
+    if ns <= 0:
+        raise ConfigurationError(f"sample period: must be at least 1 ns, got {dt}")
+    return ns
+
+
+def sample_time(k: int, dt: float) -> float:
+    """t_k in seconds, computed from integer nanoseconds as a ROS stamp converts back.
+
+    Both the core and the nodes get times through :func:`stamp_seconds`, so a profile switching
+    at t = 11 s switches at the same sample in both.
+    """
+    return stamp_seconds(k * period_ns(dt))
+
+
+def stamp_seconds(nanoseconds: int) -> float:
+    """Seconds from integer nanoseconds (a ROS stamp is sec * 1e9 + nanosec)."""
+    return nanoseconds / NANOSECONDS
+
+
+class SampledPlant:
+    """The plant integrated by RK4 with input and external disturbance held over a period."""
+
+    def __init__(self, plant: LinearPlant, x0: np.ndarray, substeps: int = 1) -> None:
+        if int(substeps) < 1:
+            raise ConfigurationError(f"plant_substeps: must be >= 1, got {substeps}")
+        self.plant = plant
+        self.x = np.asarray(x0, dtype=float).reshape(plant.n).copy()
+        self.substeps = int(substeps)
+
+    def output(self) -> float:
+        """The measured output y = C x."""
+        return self.plant.output(self.x)
+
+    def disturbance(self, w: float) -> float:
+        """The true lumped disturbance d(x, w) at the current state."""
+        return self.plant.disturbance(self.x, w)
+
+    def step(self, u: float, w: float, dt: float) -> np.ndarray:
+        """Advance one sample period with u and w held; returns the new state."""
+        plant = self.plant
+
+        def f(_t: float, x: np.ndarray) -> np.ndarray:
+            return plant.derivative(x, u, w)
+
+        h = dt / self.substeps
+        x = self.x
+        for _ in range(self.substeps):
+            x = rk4_step(f, 0.0, x, h)
+        self.x = x
+        return x
+
+
+class SampledObserver:
+    """The extended state observer stepped exactly (ZOH) between samples.
+
+    At sample k it takes the measurement y_k and the input u_(k-1) that was applied over the
+    previous period, propagates x_g from sample k-1 and returns the estimate at k.
+    """
+
+    def __init__(self, observer: ExtendedStateObserver, x_hat0: object | None, dt: float) -> None:
+        self.observer = observer
+        self.x_hat0 = x_hat0
+        self.dt = dt
+        self.z: np.ndarray | None = None
+        self._y_prev = 0.0
+
+    @property
+    def started(self) -> bool:
+        return self.z is not None
+
+    def update(self, y: float, u_prev: float) -> Estimate:
+        """Estimate at this sample from y_k and u_(k-1) (ignored at the first sample)."""
+        if self.z is None:
+            self.z = self.observer.initial_state(self.x_hat0, y)
+        else:
+            self.z = self.observer.step(self.z, u_prev, self._y_prev, self.dt)
+        self._y_prev = y
+        return self.observer.estimate(self.z, y)
+
+
+class SampledController:
+    """A controller evaluated at the sample instants; its own dynamics stepped exactly (ZOH)."""
+
+    def __init__(self, controller: Controller, dt: float) -> None:
+        self.controller = controller
+        self.dt = dt
+        self.state: np.ndarray | None = None
+
+    def update(self, t: float, est: Estimate, r: float) -> ControlOutput:
+        """u_k for the estimate and set point at t_k; the first call starts the controller."""
+        if self.state is None:
+            self.state = self.controller.reset(t, est, r)
+        out = self.controller.output(t, self.state, est, r)
+        self.state = self.controller.step(self.state, est, self.dt)
+        return out
