@@ -2,6 +2,9 @@
 # State x = [theta, alpha, theta_dot, alpha_dot] in rad and rad/s, u = motor voltage in V.
 # Set point 0.523 rad (30 deg, Table 4); disturbance "9 deg for 11 <= t < 12 s" read as
 # 9 deg = 0.157 rad/s^2 on the theta' channel (Bf = e3), see the shared notes.
+# Observers hold y linearly between samples (measurement_hold: foh) in sampled-data runs: with
+# these fast observers a zero-order-held y lags by dt/2, which the large L amplifies into the
+# rate of d-hat (proposed IAE 0.68 instead of 0.25 at 1 kHz). Continuous runs are unaffected.
 name: slfm
 description: Quanser SRV02 rotary flexible link, theta step to 0.523 rad, disturbance pulse at 11 s
 plant:
@@ -23,7 +26,7 @@ controllers:
     state_feedback:
       surface: {c: [5.0, -24.3847, 1.0, -0.2], c_d: 1.0}
       k_s: 30.0
-    observer: {k_d: 0, poles: [-20.0, -30.0, -40.0, -50.0, -60.0], initial_state: zero}
+    observer: {k_d: 0, poles: [-20.0, -30.0, -40.0, -50.0, -60.0], initial_state: zero, measurement_hold: foh}
   egesobc:
     label: EGESOBC
     type: egesobc
@@ -32,7 +35,7 @@ controllers:
       k_s: 30.0
     # Assumption 2 fails for the SLFM (zeros at +-20.89j) and eq. 8 gives k_d = 0; the paper's
     # printed observer gain has six entries, i.e. k_d = 1.
-    observer: {k_d: 1, poles: [-20.0, -25.0, -30.0, -40.0, -50.0, -60.0], initial_state: zero}
+    observer: {k_d: 1, poles: [-20.0, -25.0, -30.0, -40.0, -50.0, -60.0], initial_state: zero, measurement_hold: foh}
     # The exact remainder has undamped poles at +-20.89j and rings forever after a disturbance.
     compensator: {remainder: damped, damping: 0.7}
     disturbance_derivative: observer_state
@@ -44,7 +47,7 @@ controllers:
     eta: 1.0
     switching: sat
     boundary_layer: 0.01
-    observer: {k_d: 0, poles: [-20.0, -30.0, -40.0, -50.0, -60.0], initial_state: zero}
+    observer: {k_d: 0, poles: [-20.0, -30.0, -40.0, -50.0, -60.0], initial_state: zero, measurement_hold: foh}
   proposed:
     label: Proposed
     type: proposed
@@ -53,7 +56,7 @@ controllers:
     alpha: 4.5
     reaching_phase_elimination: true
     disturbance_derivative: estimate_rate                 # eq. 44 writes the rate of x-hat5
-    observer: {k_d: 1, poles: [-20.0, -25.0, -30.0, -40.0, -50.0, -60.0], initial_state: zero}
+    observer: {k_d: 1, poles: [-20.0, -25.0, -30.0, -40.0, -50.0, -60.0], initial_state: zero, measurement_hold: foh}
   proposed_paper_gain:
     label: Proposed (paper's L)
     type: proposed
@@ -67,3 +70,4 @@ controllers:
       k_d: 1
       gain: [51.81, -27.2945, -146.3584, -245.1937, 234.7045, 743.9036]
       initial_state: zero
+      measurement_hold: foh

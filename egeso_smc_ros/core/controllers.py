@@ -53,8 +53,31 @@ class ControlOutput:
     sigma_star: float = float("nan")
 
 
+@dataclass(frozen=True)
+class AffineLaw:
+    """A control law in coefficient form; every controller of the paper is one.
+
+    u = x_hat . x-hat + sum_j derivatives[j] D_j + zeta . zeta + r r + decay e^(-decay_rate (t - t0))
+        + switching_gain s(sigma),
+
+    where D_0 = d-hat, D_1 = d-hat' in the controller's reading (``observer_state`` or
+    ``estimate_rate``), D_j = the observer's d-hat^(j) for j >= 2, and s is the reaching term of
+    LESOSMC (``sign`` or ``sat``) of sigma = c (x-hat - x_ref r) + c_d d-hat. Simulators can
+    compose it with the observer and the plant into one matrix.
+    """
+
+    x_hat: np.ndarray
+    derivatives: np.ndarray
+    zeta: np.ndarray
+    r: float
+    reading: str = "observer_state"
+    decay: float = 0.0
+    decay_rate: float = 0.0
+    switching_gain: float = 0.0
+
+
 class Controller:
-    """Common interface; subclasses implement :meth:`law`."""
+    """Common interface; subclasses build an :class:`AffineLaw` (their equation, in one place)."""
 
     name = "controller"
 
@@ -74,9 +97,46 @@ class Controller:
         self.t0 = float(t0)
         return np.zeros(self.state_dim)
 
-    def law(self, t: float, state: np.ndarray, est: Estimate, r: float) -> tuple[float, float, float]:
-        """Return (u unsaturated, sigma, sigma*)."""
+    def affine_law(self) -> AffineLaw:
+        """The law in coefficient form (valid after :meth:`reset`)."""
         raise NotImplementedError
+
+    def sigma(self, est: Estimate, r: float) -> float:
+        """The sliding variable (nan for controllers without one)."""
+        return float("nan")
+
+    def reaching_term(self, sigma: float) -> float:
+        """s(sigma) of the reaching law (zero for controllers without one)."""
+        return 0.0
+
+    def reaching_function(self, t: float) -> float:
+        """g(t) of eq. 24 (zero without reaching-phase elimination)."""
+        return 0.0
+
+    def law(self, t: float, state: np.ndarray, est: Estimate, r: float) -> tuple[float, float, float]:
+        """Return (u unsaturated, sigma, sigma*) by evaluating :meth:`affine_law`."""
+        law = self.affine_law()
+        m = len(law.derivatives)
+        u = float(law.x_hat @ est.x_hat) + law.r * r
+        if m:
+            u += law.derivatives[0] * float(est.d_hat[0])
+        if m > 1:
+            k_d = len(est.d_hat) - 1
+            available = max(1, k_d) if law.reading == "estimate_rate" else k_d
+            if m - 1 > available:
+                raise ConfigurationError(
+                    f"{self.name}: the law needs d-hat^({m - 1}) but the observer has k_d = {k_d}"
+                )
+            u += law.derivatives[1] * est.disturbance_derivative(law.reading)
+            u += float(law.derivatives[2:] @ est.d_hat[2:m])
+        if len(law.zeta):
+            u += float(law.zeta @ state)
+        if law.decay:
+            u += law.decay * float(np.exp(-law.decay_rate * (t - self.t0)))
+        sigma = self.sigma(est, r)
+        if law.switching_gain:
+            u += law.switching_gain * self.reaching_term(sigma)
+        return u, sigma, sigma - self.reaching_function(t)
 
     def output(self, t: float, state: np.ndarray, est: Estimate, r: float) -> ControlOutput:
         """Evaluate the law and apply the saturation."""
@@ -116,14 +176,17 @@ class GESOBC(Controller):
         closed_loop_matrix(plant, self.Kx)
         self.Kf = disturbance_compensation_gain(plant, self.Kx)
         self.Kr = setpoint_gain(plant, self.Kx)
+        self._law = AffineLaw(self.Kx, np.array([self.Kf]), np.zeros(0), self.Kr)
 
-    def law(self, t: float, state: np.ndarray, est: Estimate, r: float) -> tuple[float, float, float]:
-        u = float(self.Kx @ est.x_hat) + self.Kf * float(est.d_hat[0]) + self.Kr * r
-        return u, float("nan"), float("nan")
+    def affine_law(self) -> AffineLaw:
+        return self._law
 
 
 class EGESOBC(Controller):
-    """u = Kx x-hat + u_g + Kr r (eq. 5), u_g from :func:`synthesize_compensator` (eq. 6)."""
+    """u = Kx x-hat + u_g + Kr r (eq. 5), u_g = -sum q_j d-hat^(j) - H zeta (eq. 6).
+
+    The compensator comes from :func:`~.compensator.synthesize_compensator`.
+    """
 
     name = "EGESOBC"
 
@@ -141,32 +204,17 @@ class EGESOBC(Controller):
         self.Kr = setpoint_gain(plant, self.Kx)
         self.compensator = compensator
         self.reading = _check_reading(disturbance_derivative)
+        self._law = AffineLaw(
+            self.Kx, -compensator.quotient, -compensator.H[0], self.Kr, reading=self.reading
+        )
         self._zoh: tuple[float, np.ndarray, np.ndarray] | None = None
 
     @property
     def state_dim(self) -> int:
         return self.compensator.order
 
-    def _derivatives(self, est: Estimate) -> np.ndarray:
-        """[d-hat, d-hat', d-hat'', ...] up to the order u_g needs."""
-        need = self.compensator.derivative_order
-        k_d = len(est.d_hat) - 1
-        available = max(1, k_d) if self.reading == "estimate_rate" else k_d
-        if need > available:
-            raise ConfigurationError(f"EGESOBC: u_g needs d-hat^({need}) but the observer has k_d = {k_d}")
-        out = np.array(est.d_hat[: need + 1], dtype=float)
-        if len(out) < need + 1:
-            out = np.concatenate([out, np.zeros(need + 1 - len(out))])
-        if need >= 1:
-            out[1] = est.disturbance_derivative(self.reading)
-        return out
-
-    def law(self, t: float, state: np.ndarray, est: Estimate, r: float) -> tuple[float, float, float]:
-        comp = self.compensator
-        u_g = -float(comp.quotient @ self._derivatives(est))
-        if comp.order:
-            u_g -= float(comp.H[0] @ state)
-        return float(self.Kx @ est.x_hat) + u_g + self.Kr * r, float("nan"), float("nan")
+    def affine_law(self) -> AffineLaw:
+        return self._law
 
     def derivative(self, state: np.ndarray, est: Estimate) -> np.ndarray:
         if not self.compensator.order:
@@ -183,7 +231,9 @@ class EGESOBC(Controller):
 
 
 class _SlidingModeController(Controller):
-    """Shared surface evaluation: sigma = c (x-hat - x_ref) + c_d d-hat."""
+    """sigma = c (x-hat - x_ref) + c_d d-hat and the equivalent control that makes
+    sigma' = -k_s sigma: u_eq = -(c Bu)^-1 [(c A + k_s c) x-hat + (c Bf + k_s c_d) d-hat
+    - k_s c x_ref r] (eq. 17-18, 21-22 in generic form)."""
 
     def __init__(
         self,
@@ -197,15 +247,13 @@ class _SlidingModeController(Controller):
         self.k_s = as_finite_float(k_s, "k_s")
         if self.k_s <= 0:
             raise ConfigurationError(f"k_s: must be positive, got {self.k_s}")
-        self._cA = (surface.c @ plant.A)[0]
-        self._cBf = float((surface.c @ plant.Bf).item())
+        c, cbu = surface.c[0], surface.c_bu
+        self._x_hat_gain = -(c @ plant.A + self.k_s * c) / cbu
+        self._d_hat_gain = -(float((surface.c @ plant.Bf).item()) + self.k_s * surface.c_d) / cbu
+        self._r_gain = self.k_s * float(c @ self._x_ref_unit) / cbu
 
     def sigma(self, est: Estimate, r: float) -> float:
         return self.surface(est.x_hat, self.x_ref(r), float(est.d_hat[0]))
-
-    def _drift(self, est: Estimate) -> float:
-        """c A x-hat + c Bf d-hat: the part of sigma' the input must cancel."""
-        return float(self._cA @ est.x_hat) + self._cBf * float(est.d_hat[0])
 
 
 class LESOSMC(_SlidingModeController):
@@ -239,16 +287,21 @@ class LESOSMC(_SlidingModeController):
         self.boundary_layer = as_finite_float(boundary_layer, "boundary_layer")
         if self.boundary_layer <= 0:
             raise ConfigurationError(f"boundary_layer: must be positive, got {self.boundary_layer}")
+        self._law = AffineLaw(
+            self._x_hat_gain,
+            np.array([self._d_hat_gain]),
+            np.zeros(0),
+            self._r_gain,
+            switching_gain=-self.eta / surface.c_bu,
+        )
+
+    def affine_law(self) -> AffineLaw:
+        return self._law
 
     def reaching_term(self, sigma: float) -> float:
         if self.switching == "sign":
             return float(np.sign(sigma))
         return float(np.clip(sigma / self.boundary_layer, -1.0, 1.0))
-
-    def law(self, t: float, state: np.ndarray, est: Estimate, r: float) -> tuple[float, float, float]:
-        s = self.sigma(est, r)
-        u = -(self._drift(est) + self.k_s * s + self.eta * self.reaching_term(s)) / self.surface.c_bu
-        return u, s, s
 
 
 class EGESOSMC(_SlidingModeController):
@@ -279,27 +332,33 @@ class EGESOSMC(_SlidingModeController):
         self.reaching_phase_elimination = bool(reaching_phase_elimination)
         self.reading = _check_reading(disturbance_derivative)
         self.sigma0 = 0.0
+        self._law = self._make_law()
+
+    def _make_law(self) -> AffineLaw:
+        # The sigma(0) terms: -(c Bu)^-1 [alpha g - k_s g] with g = sigma(0) e^(-alpha t).
+        return AffineLaw(
+            self._x_hat_gain,
+            np.array([self._d_hat_gain, -self.surface.c_d / self.surface.c_bu]),
+            np.zeros(0),
+            self._r_gain,
+            reading=self.reading,
+            decay=-(self.alpha - self.k_s) * self.sigma0 / self.surface.c_bu,
+            decay_rate=self.alpha,
+        )
 
     def reset(self, t0: float, estimate: Estimate, r: float) -> np.ndarray:
         self.sigma0 = self.sigma(estimate, r) if self.reaching_phase_elimination else 0.0
+        self._law = self._make_law()
         return super().reset(t0, estimate, r)
+
+    def affine_law(self) -> AffineLaw:
+        return self._law
 
     def reaching_function(self, t: float) -> float:
         """g(t) = sigma(0) e^(-alpha t) of eq. 24 (zero without reaching-phase elimination)."""
         if not self.reaching_phase_elimination:
             return 0.0
         return self.sigma0 * float(np.exp(-self.alpha * (t - self.t0)))
-
-    def law(self, t: float, state: np.ndarray, est: Estimate, r: float) -> tuple[float, float, float]:
-        s = self.sigma(est, r)
-        g = self.reaching_function(t)
-        s_star = s - g
-        d_rate = est.disturbance_derivative(self.reading)
-        u = (
-            -(self._drift(est) + self.surface.c_d * d_rate + self.alpha * g + self.k_s * s_star)
-            / self.surface.c_bu
-        )
-        return u, s, s_star
 
 
 def equivalent_state_feedback(plant: LinearPlant, surface: SlidingSurface, k_s: float) -> np.ndarray:

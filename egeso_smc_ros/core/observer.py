@@ -15,6 +15,10 @@ from .errors import ConfigurationError, as_matrix
 from .placement import is_hurwitz, observer_gain
 from .plant import LinearPlant
 
+#: How y is held between samples in the sampled-data step: zero-order hold, or first-order
+#: hold (linear between y_k and y_k+1, both known once y_k+1 arrives).
+MEASUREMENT_HOLDS = ("zoh", "foh")
+
 #: Readings of d-hat' in eqs. 34, 39 and 44 (see the notes): the observer's own d' state, or
 #: the time derivative of the d-hat estimate, x_g[n]' = x_g[n+1] + L[n] (y - C x-hat).
 DERIVATIVE_READINGS = ("observer_state", "estimate_rate")
@@ -78,6 +82,10 @@ class ExtendedStateObserver:
         n + 1 + k_d observer poles (repeated allowed), or
     gain
         an explicit L_g; exactly one of ``poles`` and ``gain`` must be given.
+    measurement_hold
+        ``zoh`` or ``foh``: how :meth:`step` holds y over a sample period. With a fast observer
+        (large L) the ZOH lag of y, about dt/2, shows up amplified in the innovation and so in
+        the rate of d-hat; FOH removes it.
     """
 
     def __init__(
@@ -86,6 +94,7 @@ class ExtendedStateObserver:
         k_d: int,
         poles: object | None = None,
         gain: object | None = None,
+        measurement_hold: str = "zoh",
     ) -> None:
         if k_d < 0:
             raise ConfigurationError(f"observer.k_d: must be >= 0, got {k_d}")
@@ -105,7 +114,12 @@ class ExtendedStateObserver:
             raise ConfigurationError(
                 f"observer.gain: A_g - L_g C_g is not Hurwitz (eigenvalues {np.round(bad, 4)})"
             )
-        self._zoh: tuple[float, np.ndarray, np.ndarray] | None = None
+        if measurement_hold not in MEASUREMENT_HOLDS:
+            raise ConfigurationError(
+                f"observer.measurement_hold: unknown {measurement_hold!r} (known: zoh, foh)"
+            )
+        self.measurement_hold = measurement_hold
+        self._discrete: tuple[float, np.ndarray, np.ndarray] | None = None
 
     @property
     def n(self) -> int:
@@ -145,23 +159,35 @@ class ExtendedStateObserver:
         return Estimate(z[:n], z[n:], float(rate))
 
     def discretize(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        """Exact zero-order-hold discretisation of eq. 7 with u and y held over ``dt``.
+        """Exact discretisation of eq. 7 over ``dt`` with u held and y held (ZOH) or ramped (FOH).
 
-        Returns (Phi, Gamma) with x_g[k+1] = Phi x_g[k] + Gamma [u_k, y_k].
+        Returns (Phi, Gamma): x_g[k+1] = Phi x_g[k] + Gamma [u_k, y_k, (y_k+1 - y_k) / dt]; the
+        last column is zero for ZOH.
         """
-        if self._zoh is not None and self._zoh[0] == dt:
-            return self._zoh[1], self._zoh[2]
+        if self._discrete is not None and self._discrete[0] == dt:
+            return self._discrete[1], self._discrete[2]
         ng = self.n
-        M = np.zeros((ng + 2, ng + 2))
+        # Augmented state [x_g, u, y, y'] with u' = 0, y' = slope, slope' = 0.
+        M = np.zeros((ng + 3, ng + 3))
         M[:ng, :ng] = self.F
         M[:ng, ng] = self.Bg[:, 0]
         M[:ng, ng + 1] = self.L[:, 0]
+        if self.measurement_hold == "foh":
+            M[ng + 1, ng + 2] = 1.0
         E = scipy.linalg.expm(M * dt)
         Phi, Gamma = E[:ng, :ng], E[:ng, ng:]
-        self._zoh = (dt, Phi, Gamma)
+        self._discrete = (dt, Phi, Gamma)
         return Phi, Gamma
 
-    def step(self, z: np.ndarray, u: float, y: float, dt: float) -> np.ndarray:
-        """One exact sampled-data step of length ``dt`` with u and y held."""
+    def step(self, z: np.ndarray, u: float, y: float, dt: float, y_next: float | None = None) -> np.ndarray:
+        """One exact sampled-data step of length ``dt`` with u held.
+
+        y is held at ``y`` (ZOH) or ramps from ``y`` to ``y_next`` (FOH, ``y_next`` required).
+        """
         Phi, Gamma = self.discretize(dt)
-        return Phi @ z + Gamma[:, 0] * u + Gamma[:, 1] * y
+        z_next = Phi @ z + Gamma[:, 0] * u + Gamma[:, 1] * y
+        if self.measurement_hold == "foh":
+            if y_next is None:
+                raise ConfigurationError("observer.step: first-order hold needs y_next")
+            z_next = z_next + Gamma[:, 2] * ((y_next - y) / dt)
+        return z_next

@@ -80,7 +80,8 @@ class SampledObserver:
     """The extended state observer stepped exactly (ZOH) between samples.
 
     At sample k it takes the measurement y_k and the input u_(k-1) that was applied over the
-    previous period, propagates x_g from sample k-1 and returns the estimate at k.
+    previous period, propagates x_g from sample k-1 (y held at y_(k-1), or ramped to y_k with
+    the observer's first-order hold) and returns the estimate at k.
     """
 
     def __init__(self, observer: ExtendedStateObserver, x_hat0: object | None, dt: float) -> None:
@@ -99,7 +100,7 @@ class SampledObserver:
         if self.z is None:
             self.z = self.observer.initial_state(self.x_hat0, y)
         else:
-            self.z = self.observer.step(self.z, u_prev, self._y_prev, self.dt)
+            self.z = self.observer.step(self.z, u_prev, self._y_prev, self.dt, y_next=y)
         self._y_prev = y
         return self.observer.estimate(self.z, y)
 

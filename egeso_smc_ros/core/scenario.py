@@ -215,7 +215,7 @@ def _surface(plant: LinearPlant, spec: object, where: str) -> SlidingSurface:
 def _observer(
     plant: LinearPlant, spec: object, default_k_d: str | int, where: str
 ) -> tuple[ExtendedStateObserver, str | np.ndarray]:
-    spec = _check_keys(spec, {"k_d", "poles", "gain", "initial_state"}, where)
+    spec = _check_keys(spec, {"k_d", "poles", "gain", "initial_state", "measurement_hold"}, where)
     k_d_spec = spec.get("k_d", default_k_d)
     with warnings.catch_warnings():
         # The Assumption-2 warning matters only where eq. 8 decides k_d.
@@ -229,7 +229,13 @@ def _observer(
     poles = spec.get("poles")
     if isinstance(poles, (int, float)) and not isinstance(poles, bool):
         poles = [poles] * ng  # one number: every pole there, as the paper's "all at -5"
-    observer = ExtendedStateObserver(plant, k_d, poles=poles, gain=spec.get("gain"))
+    observer = ExtendedStateObserver(
+        plant,
+        k_d,
+        poles=poles,
+        gain=spec.get("gain"),
+        measurement_hold=str(spec.get("measurement_hold", "zoh")),
+    )
     init = spec.get("initial_state", "zero")
     x_hat0: str | np.ndarray
     if isinstance(init, str):

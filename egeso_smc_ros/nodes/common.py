@@ -1,0 +1,271 @@
+"""Shared plumbing of the nodes: start-up, QoS, parameters, messages, diagnostics.
+
+Nothing here computes control math; it turns messages into core calls and back.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+from ..core.errors import ConfigurationError, DesignError
+from ..core.sampled import NANOSECONDS
+from ..core.scenario import Scenario, load_scenario
+
+TIMING_MODES = ("lockstep", "realtime")
+LOCKSTEP, REALTIME = TIMING_MODES
+
+
+# ---------------------------------------------------------------- time and stamps
+def stamp_ns(stamp: Time) -> int:
+    """Integer nanoseconds of a builtin_interfaces/Time."""
+    return int(stamp.sec) * NANOSECONDS + int(stamp.nanosec)
+
+
+def ns_stamp(ns: int) -> Time:
+    """builtin_interfaces/Time from integer nanoseconds."""
+    sec, nanosec = divmod(int(ns), NANOSECONDS)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def steady_clock() -> Clock:
+    """A clock for wall-time timers that must run even when sim time stands still."""
+    return Clock(clock_type=ClockType.STEADY_TIME)
+
+
+# ---------------------------------------------------------------- QoS
+def loop_qos(reliable: bool, depth: int = 10) -> QoSProfile:
+    """QoS of the loop topics: reliable in lockstep (no sample may be lost), best effort in
+    real time (a late sample is worth less than a fresh one)."""
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.VOLATILE,
+    )
+
+
+DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+CLOCK_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+
+# ---------------------------------------------------------------- messages
+def joint_state(
+    ns: int,
+    names: Sequence[str],
+    position: Sequence[float] = (),
+    velocity: Sequence[float] = (),
+    effort: Sequence[float] = (),
+) -> JointState:
+    """A JointState stamped ``ns``; the project's stamped named-vector message."""
+    msg = JointState()
+    msg.header.stamp = ns_stamp(ns)
+    msg.name = list(names)
+    msg.position = [float(v) for v in position]
+    msg.velocity = [float(v) for v in velocity]
+    msg.effort = [float(v) for v in effort]
+    return msg
+
+
+def read_joint_state(msg: JointState, names: Sequence[str], field: str) -> np.ndarray:
+    """Values of ``field`` for ``names`` in order; raises ValueError saying what is wrong.
+
+    Rejects unknown or missing joint names, arrays whose length differs from ``name`` and
+    non-finite values, so that nothing malformed reaches the core.
+    """
+    values = getattr(msg, field)
+    if len(values) != len(msg.name):
+        raise ValueError(f"{field} has {len(values)} entries for {len(msg.name)} names")
+    index = {name: i for i, name in enumerate(msg.name)}
+    missing = [n for n in names if n not in index]
+    if missing:
+        raise ValueError(f"unknown joint names {list(msg.name)} (expected {list(names)})")
+    out = np.array([values[index[n]] for n in names], dtype=float)
+    if not np.all(np.isfinite(out)):
+        raise ValueError(f"non-finite {field} {out.tolist()}")
+    return out
+
+
+# ---------------------------------------------------------------- parameters
+def float_descriptor(
+    description: str, low: float, high: float, read_only: bool = False
+) -> ParameterDescriptor:
+    """A double parameter with a range. Dynamic typing lets `-p k:=5` (an integer) through;
+    :func:`get_float` converts and checks it."""
+    return ParameterDescriptor(
+        description=description,
+        type=ParameterType.PARAMETER_DOUBLE,
+        dynamic_typing=True,
+        read_only=read_only,
+        floating_point_range=[FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)],
+    )
+
+
+def check_float(name: str, value: Any, low: float, high: float) -> float:
+    """``value`` as a float in [low, high], or ConfigurationError naming the parameter."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigurationError(f"parameter {name}: expected a number, got {value!r}")
+    out = float(value)
+    if not math.isfinite(out) or not low <= out <= high:
+        raise ConfigurationError(f"parameter {name}: {out} outside [{low}, {high}]")
+    return out
+
+
+def declare_float(
+    node: Node, name: str, default: float, low: float, high: float, description: str, read_only: bool = False
+) -> float:
+    """Declare a ranged double parameter and return its checked value."""
+    node.declare_parameter(name, float(default), float_descriptor(description, low, high, read_only))
+    return check_float(name, node.get_parameter(name).value, low, high)
+
+
+def declare_string(
+    node: Node,
+    name: str,
+    default: str,
+    description: str,
+    choices: Sequence[str] | None = None,
+    read_only: bool = True,
+) -> str:
+    """Declare a string parameter, optionally one of ``choices``."""
+    extra = f"one of {', '.join(choices)}" if choices else ""
+    node.declare_parameter(
+        name,
+        default,
+        ParameterDescriptor(
+            description=description,
+            type=ParameterType.PARAMETER_STRING,
+            read_only=read_only,
+            additional_constraints=extra,
+        ),
+    )
+    value = node.get_parameter(name).value
+    if not isinstance(value, str) or (choices and value not in choices):
+        raise ConfigurationError(f"parameter {name}: {value!r} is not {extra or 'a string'}")
+    return value
+
+
+def declare_bool(node: Node, name: str, default: bool, description: str) -> bool:
+    node.declare_parameter(
+        name,
+        default,
+        ParameterDescriptor(description=description, type=ParameterType.PARAMETER_BOOL, read_only=True),
+    )
+    value = node.get_parameter(name).value
+    if not isinstance(value, bool):
+        raise ConfigurationError(f"parameter {name}: expected true or false, got {value!r}")
+    return value
+
+
+def declare_loop_parameters(node: Node) -> tuple[Scenario, str, str, float]:
+    """The parameters every loop node shares (the ``/**`` section of config/ros/*.yaml).
+
+    Returns (scenario, controller key, timing mode, sample period in s). The sample rate
+    defaults to the scenario's step, so the scenario file stays the one source of truth.
+    """
+    name = declare_string(node, "scenario", "slfm", "core scenario name (config/scenarios) or YAML path")
+    key = declare_string(node, "controller", "proposed", "controller key in the scenario")
+    timing = declare_string(node, "timing", LOCKSTEP, "lockstep (sim time) or realtime", TIMING_MODES)
+    scenario = load_scenario(name)
+    scenario.controller_spec(key)
+    rate = declare_float(
+        node, "rate_hz", 1.0 / scenario.step, 1.0, 20000.0, "sample rate [Hz]", read_only=True
+    )
+    return scenario, key, timing, 1.0 / rate
+
+
+# ---------------------------------------------------------------- diagnostics and logging
+class ThrottledLog:
+    """Log a warning at most once per ``period`` seconds per key, counting the suppressed."""
+
+    def __init__(self, node: Node, period: float = 2.0) -> None:
+        self.node, self.period = node, period
+        self._last: dict[str, float] = {}
+        self.counts: dict[str, int] = {}
+
+    def warn(self, key: str, message: str) -> None:
+        self.counts[key] = self.counts.get(key, 0) + 1
+        now = time.monotonic()
+        if now - self._last.get(key, -math.inf) >= self.period:
+            self._last[key] = now
+            n = self.counts[key]
+            self.node.get_logger().warning(f"{message} ({n} so far)" if n > 1 else message)
+
+
+class RollingStats:
+    """Recent samples of a quantity (e.g. latency) for p50/p99 on /diagnostics."""
+
+    def __init__(self, size: int = 5000) -> None:
+        self.values: deque[float] = deque(maxlen=size)
+
+    def add(self, value: float) -> None:
+        self.values.append(value)
+
+    def percentile(self, q: float) -> float:
+        return float(np.percentile(self.values, q)) if self.values else float("nan")
+
+
+def diagnostic_array(
+    stamp: Time, name: str, level: int, message: str, values: dict[str, Any], hardware_id: str = ""
+) -> DiagnosticArray:
+    """One DiagnosticStatus in a DiagnosticArray."""
+    status = DiagnosticStatus(level=bytes([level]), name=name, message=message, hardware_id=hardware_id)
+    status.values = [KeyValue(key=k, value=_fmt(v)) for k, v in values.items()]
+    array = DiagnosticArray()
+    array.header.stamp = stamp
+    array.status = [status]
+    return array
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return str(value)
+
+
+OK, WARN, ERROR = DiagnosticStatus.OK[0], DiagnosticStatus.WARN[0], DiagnosticStatus.ERROR[0]
+
+
+# ---------------------------------------------------------------- main
+def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
+    """Start one node, spin it until SIGINT/SIGTERM, shut down without a traceback.
+
+    A configuration or design error stops the node with one line naming the culprit and exit
+    status 2 (no output was ever sent, so the actuator stays at its safe 0 V).
+    """
+    rclpy.init(args=args if args is not None else sys.argv)
+    node: Node | None = None
+    code = 0
+    try:
+        node = factory()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ConfigurationError, DesignError) as exc:
+        print(f"[egeso_smc_ros] {exc}", file=sys.stderr)
+        code = 2
+    finally:
+        if node is not None:
+            close = getattr(node, "close", None)
+            if close is not None:
+                close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
