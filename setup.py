@@ -15,6 +15,7 @@ setup(
         (f"share/{package_name}", ["package.xml"]),
         (f"share/{package_name}/config", glob("config/*.yaml")),
         (f"share/{package_name}/config/scenarios", glob("config/scenarios/*.yaml")),
+        (f"share/{package_name}/config/ros", glob("config/ros/*.yaml")),
         (f"share/{package_name}/launch", glob("launch/*.launch.py")),
     ],
     install_requires=["setuptools"],
@@ -27,6 +28,11 @@ setup(
     entry_points={
         "console_scripts": [
             "reproduce = egeso_smc_ros.reproduce:main",
+            "bringup = egeso_smc_ros.bringup:main",
+            "plant_simulator = egeso_smc_ros.nodes.plant_simulator:main",
+            "observer = egeso_smc_ros.nodes.observer:main",
+            "controller = egeso_smc_ros.nodes.controller:main",
+            "reference_generator = egeso_smc_ros.nodes.reference_generator:main",
         ],
     },
 )

@@ -5,34 +5,38 @@ What is measured
 One trajectory of the single-link flexible manipulator scenario (``config/scenarios/slfm.yaml``:
 14 s horizon, 1 ms step, one controller, default ``proposed``) is computed
 
-- by our core, ``simulate(loop, 14.0, 0.001, mode="continuous")``: fixed-step classical RK4 of
-  the stacked state X = [x, z, zeta] with the controller evaluated at every stage;
+- by our core with the default engine, ``simulate(loop, 14.0, 0.001, mode="continuous")``,
+  which is ``engine="affine"`` for every shipped controller: classical RK4 of the stacked state
+  X = [x, z, zeta] taken as one matrix-vector product per step plus scalar stage evaluations of
+  the saturation / switching / internal disturbance (``egeso_smc_ros/core/affine_rk4.py``);
+- by our core with ``engine="generic"``: the same classical RK4, the controller evaluated at
+  every stage through plant, observer and controller objects (the reference implementation);
 - by python-control, ``control.input_output_response`` on a ``control.nlsys`` whose update
-  function is the *same* derivative built from the *same* plant, observer and controller
-  objects (no inputs, output y), evaluated on the same 1 ms grid (``t_eval = T``) with
-  ``scipy.integrate.solve_ivp`` (RK45);
+  function is the *same* derivative as the generic loop, built from the *same* plant, observer
+  and controller objects (no inputs, output y), evaluated on the same 1 ms grid
+  (``t_eval = T``) with ``scipy.integrate.solve_ivp`` (RK45);
 - and, as an extra row that is not gated, by our ``sampled`` mode (plant RK4 with the input
   held, observer and controller stepped exactly at the 1 ms sample instants, as the ROS nodes do).
 
 Only the call that produces the trajectory is timed (``simulate`` including its recording, and
 ``input_output_response`` including its output evaluation); building the scenario, the loop and
 the ``nlsys`` is not. Each timing is the best of N repetitions (gc disabled during a call, as
-``timeit`` does), ours and python-control interleaved so that drift of the machine hits both.
+``timeit`` does), all runs interleaved so that drift of the machine hits all of them.
 
 Why equal accuracy
 ------------------
 A wall-time ratio means nothing unless both sides deliver the same answer. The answer here is
 the IAE index, the trapezoid integral of |y - r| on the 1 ms grid. The reference is our RK4 at
-a step 8 times smaller (0.125 ms), sampled on the same 1 ms grid, and cross-checked against a
-tight-tolerance DOP853 ``solve_ivp`` run. Both |IAE_ours - IAE_ref| and |IAE_pc - IAE_ref| must
-be <= 1e-4. python-control's ``solve_ivp`` tolerances are chosen as the loosest of a short
-ladder (starting below SciPy's defaults) that meets that bound, and the choice is printed. The
-script exits with status 1 when any accuracy condition fails, so that no ratio is read from an
-unequal comparison.
+a step 8 times smaller (0.125 ms, default engine), sampled on the same 1 ms grid, and
+cross-checked against a tight-tolerance DOP853 ``solve_ivp`` run of the generic derivative.
+|IAE - IAE_ref| <= 1e-4 is required of each gated row (both our engines and python-control).
+python-control's ``solve_ivp`` tolerances are chosen as the loosest of a short ladder (starting
+below SciPy's defaults) that meets that bound, and the choice is printed. The script exits with
+status 1 when any accuracy condition fails, so that no ratio is read from an unequal comparison.
 
 Run ``.venv/bin/python bench/bench_slfm_closed_loop.py`` (``--quick``: one repetition;
 ``--controller KEY``: another controller of the scenario; ``--profile``: cProfile hotspots of
-``simulate``).
+``simulate`` with the default engine).
 """
 
 from __future__ import annotations
@@ -54,6 +58,7 @@ import numpy as np
 import scipy
 from scipy.integrate import solve_ivp, trapezoid
 
+from egeso_smc_ros.core.affine_rk4 import affine_engine_problem
 from egeso_smc_ros.core.scenario import load_scenario
 from egeso_smc_ros.core.simulation import ClosedLoop, simulate
 
@@ -79,8 +84,9 @@ RHS = Callable[[float, np.ndarray], np.ndarray]
 def closed_loop_rhs(loop: ClosedLoop) -> tuple[RHS, np.ndarray]:
     """The continuous-mode derivative of ``simulate`` and the initial stacked state X(0).
 
-    Mirrors ``simulate(mode="continuous")`` line for line, on the loop's own plant, observer
-    and controller objects; resets the controller (latches sigma(0)) as ``simulate`` does.
+    Mirrors the generic loop of ``simulate(mode="continuous")`` line for line, on the loop's own
+    plant, observer and controller objects; resets the controller (latches sigma(0)) as
+    ``simulate`` does.
     """
     plant, observer, controller = loop.plant, loop.observer, loop.controller
     n, nz = plant.n, observer.n
@@ -145,7 +151,11 @@ def best_time(fn: Callable[[], object]) -> float:
 
 
 def count_law_evaluations(loop: ClosedLoop, fn: Callable[[], object]) -> int:
-    """Calls of ``controller.output`` during one (untimed) call of ``fn``: one per RHS evaluation."""
+    """Calls of ``controller.output`` during one (untimed) call of ``fn``: one per RHS evaluation.
+
+    Wrapping ``output`` on the instance makes ``engine="auto"`` fall back to the generic loop, so
+    this counts only runs that evaluate the controller object (generic, python-control, sampled).
+    """
     controller = loop.controller
     bound = controller.output
     calls = 0
@@ -183,7 +193,7 @@ def fmt_kwargs(kwargs: dict[str, Any]) -> str:
 
 
 def profile_simulate(loop: ClosedLoop, horizon: float, step: float, top: int = 15) -> str:
-    """cProfile of one continuous ``simulate`` run, sorted by own time."""
+    """cProfile of one continuous ``simulate`` run (default engine), sorted by own time."""
     profiler = cProfile.Profile()
     profiler.enable()
     simulate(loop, horizon, step, mode="continuous")
@@ -220,7 +230,7 @@ def main(argv: list[str] | None = None) -> int:
         f"python-control {control.__version__}"
     )
 
-    # Reference: our RK4 at a much smaller step, sampled on the 1 ms grid.
+    # Reference: our RK4 (default engine) at a much smaller step, sampled on the 1 ms grid.
     ref_step = step / REFERENCE_REFINEMENT
     ref = simulate(loop, horizon, ref_step, mode="continuous")
     if ref.diverged_at is not None or len(ref.t) != steps * REFERENCE_REFINEMENT + 1:
@@ -257,6 +267,9 @@ def main(argv: list[str] | None = None) -> int:
     def ours() -> object:
         return simulate(loop, horizon, step, mode="continuous")
 
+    def ours_generic() -> object:
+        return simulate(loop, horizon, step, mode="continuous", engine="generic")
+
     def ours_sampled() -> object:
         return simulate(loop, horizon, step, mode="sampled")
 
@@ -266,29 +279,51 @@ def main(argv: list[str] | None = None) -> int:
         loop.controller.reset(0.0, loop.observer.estimate(z0, loop.plant.output(x0)), loop.setpoint(0.0))
         return _pc_response(system, X0_pc, T, chosen)
 
+    default_engine = "affine" if affine_engine_problem(loop) is None else "generic"
+    print(f"our default engine for this controller: {default_engine}")
+
     # Timed repetitions, interleaved.
-    timings: dict[str, list[float]] = {"ours": [], "pc": [], "sampled": []}
+    runs: dict[str, Callable[[], object]] = {
+        "affine": ours,
+        "generic": ours_generic,
+        "pc": theirs,
+        "sampled": ours_sampled,
+    }
+    timings: dict[str, list[float]] = {key: [] for key in runs}
     for _ in range(repeats):
-        timings["ours"].append(best_time(ours))
-        timings["pc"].append(best_time(theirs))
-        timings["sampled"].append(best_time(ours_sampled))
+        for key, fn in runs.items():
+            timings[key].append(best_time(fn))
 
     # Accuracy and evaluation counts (untimed runs).
     res = simulate(loop, horizon, step, mode="continuous")
+    res_generic = simulate(loop, horizon, step, mode="continuous", engine="generic")
     res_sampled = simulate(loop, horizon, step, mode="sampled")
     y_pc = _pc_response(system, X0_pc, T, chosen)
     iae_ours = res.indices()["IAE"]
+    iae_generic = res_generic.indices()["IAE"]
     iae_pc = iae(T, y_pc, r)
     iae_sampled = res_sampled.indices()["IAE"]
+    # The affine engine evaluates the same four RK4 stages per step (plus the last sample), in
+    # scalar form, without calling controller.output.
+    stage_evals = 4 * steps + 1 if default_engine == "affine" else count_law_evaluations(loop, ours)
     rows = [
         Row(
-            "ours, continuous RK4",
-            timings["ours"],
-            count_law_evaluations(loop, ours),
+            f"ours, default ({default_engine}) RK4",
+            timings["affine"],
+            stage_evals,
             iae_ours,
             float(np.max(np.abs(res.y - y_ref))),
             True,
             abs(iae_ours - iae_ref) <= IAE_TOLERANCE and res.diverged_at is None,
+        ),
+        Row(
+            "ours, generic RK4",
+            timings["generic"],
+            count_law_evaluations(loop, ours_generic),
+            iae_generic,
+            float(np.max(np.abs(res_generic.y - y_ref))),
+            True,
+            abs(iae_generic - iae_ref) <= IAE_TOLERANCE and res_generic.diverged_at is None,
         ),
         Row(
             f"python-control ({chosen['method']}, rtol={chosen['rtol']:g})",
@@ -327,20 +362,30 @@ def main(argv: list[str] | None = None) -> int:
     print("-" * len(header))
     print(
         "steps/s = 1 ms grid steps per second of wall time (python-control: its output grid, its own "
-        "steps are adaptive);\nlaw evals = controller evaluations, one per right-hand-side evaluation."
+        "steps are adaptive);\nlaw evals = controller evaluations, one per right-hand-side evaluation "
+        "(affine: the same RK4 stages, evaluated in scalar form)."
     )
+    same = float(np.max(np.abs(res.y - res_generic.y)))
+    print(f"max |y_default - y_generic| = {same:.1e} (the same RK4; round-off only)")
 
     accurate = ref_ok and all(row.ok for row in rows if row.gated)
-    ratio = rows[1].best / rows[0].best
+    best_default, best_generic, best_pc = rows[0].best, rows[1].best, rows[2].best
+    ratio = best_pc / best_default
     print()
-    print(f"steps/s ours (continuous): {steps / rows[0].best:.0f}")
-    print(f"wall time ours: {rows[0].best:.4f} s, python-control: {rows[1].best:.4f} s")
+    print(f"steps/s ours (default engine): {steps / best_default:.0f}, generic: {steps / best_generic:.0f}")
+    print(
+        f"wall time ours (default): {best_default:.4f} s, ours (generic): {best_generic:.4f} s, "
+        f"python-control: {best_pc:.4f} s"
+    )
+    speedup = best_generic / best_default
+    print(f"ratio generic / default         = {speedup:.3f}  (speed-up of the default engine)")
+    print(f"ratio python-control / generic  = {best_pc / best_generic:.3f}")
     verdict = f"ours is {ratio:.2f}x faster" if ratio >= 1.0 else f"ours is {1.0 / ratio:.2f}x slower"
-    print(f"ratio python-control / ours = {ratio:.3f}  (>1 means ours is faster; {verdict})")
+    print(f"ratio python-control / default  = {ratio:.3f}  (>1 means ours is faster; {verdict})")
     if not accurate:
         print(
-            f"FAIL: accuracy condition not met (|IAE - IAE_ref| <= {IAE_TOLERANCE:g} for both, "
-            "reference cross-check); the ratio above is not a like-for-like comparison",
+            f"FAIL: accuracy condition not met (|IAE - IAE_ref| <= {IAE_TOLERANCE:g} for every gated "
+            "row, reference cross-check); the ratios above are not a like-for-like comparison",
             file=sys.stderr,
         )
         return 1
@@ -349,7 +394,7 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.profile:
         print()
-        print("cProfile of one continuous simulate() run (sorted by own time):")
+        print("cProfile of one continuous simulate() run, default engine (sorted by own time):")
         print(profile_simulate(loop, horizon, step))
     return 0
 

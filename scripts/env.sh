@@ -1,9 +1,9 @@
 # Source this file: puts the project venv's ROS 2 Jazzy wheels on the environment.
-# Usage: . scripts/env.sh [VENV_DIR]
+# Usage: . scripts/env.sh   (EGESO_VENV selects another venv)
 # Setting LD_LIBRARY_PATH here spares every Python process the wheels' re-exec bootstrap;
 # AMENT_PREFIX_PATH must contain the venv, where the wheels keep share/ament_index.
 _egeso_root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
-_egeso_venv=${1:-${EGESO_VENV:-$_egeso_root/.venv}}
+_egeso_venv=${EGESO_VENV:-$_egeso_root/.venv}
 _egeso_site=$("$_egeso_venv/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])' 2>/dev/null)
 _egeso_libs=$(ls -d "$_egeso_site"/ros_*.libs 2>/dev/null | tr '\n' ':')
 export LD_LIBRARY_PATH="$_egeso_venv/lib:${_egeso_libs}${LD_LIBRARY_PATH:-}"

@@ -69,7 +69,9 @@ def test_invariant_zeros_match_closed_form(name: str, channel: str) -> None:
     z = invariant_zeros(p.A, getattr(p, channel), p.C)
     expected = CLOSED_FORM_ZEROS[(name, channel)]
     assert len(z) == len(expected)
-    np.testing.assert_allclose(_sorted(z), _sorted(expected), atol=1e-7 * max(1.0, np.max(np.abs(expected), initial=1)))
+    np.testing.assert_allclose(
+        _sorted(z), _sorted(expected), atol=1e-7 * max(1.0, np.max(np.abs(expected), initial=1))
+    )
 
 
 @pytest.mark.parametrize(("name", "channel"), sorted(CLOSED_FORM_ZEROS))

@@ -97,6 +97,10 @@ class Controller:
         self.t0 = float(t0)
         return np.zeros(self.state_dim)
 
+    def continue_from(self, previous: Controller) -> None:
+        """Take over a running controller's start time (used when gains change mid-run)."""
+        self.t0 = previous.t0
+
     def affine_law(self) -> AffineLaw:
         """The law in coefficient form (valid after :meth:`reset`)."""
         raise NotImplementedError
@@ -350,6 +354,12 @@ class EGESOSMC(_SlidingModeController):
         self.sigma0 = self.sigma(estimate, r) if self.reaching_phase_elimination else 0.0
         self._law = self._make_law()
         return super().reset(t0, estimate, r)
+
+    def continue_from(self, previous: Controller) -> None:
+        """Keep the running elimination term sigma(0) e^(-alpha t): re-tuning must not restart it."""
+        super().continue_from(previous)
+        self.sigma0 = getattr(previous, "sigma0", 0.0) if self.reaching_phase_elimination else 0.0
+        self._law = self._make_law()
 
     def affine_law(self) -> AffineLaw:
         return self._law

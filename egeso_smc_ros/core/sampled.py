@@ -120,3 +120,11 @@ class SampledController:
         out = self.controller.output(t, self.state, est, r)
         self.state = self.controller.step(self.state, est, self.dt)
         return out
+
+    def replace(self, controller: Controller) -> None:
+        """Swap in a re-tuned controller mid-run, keeping the run's start (t0, sigma(0))."""
+        if self.state is not None:
+            controller.continue_from(self.controller)
+            if len(self.state) != controller.state_dim:
+                self.state = np.zeros(controller.state_dim)
+        self.controller = controller

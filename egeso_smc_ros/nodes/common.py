@@ -6,6 +6,7 @@ Nothing here computes control math; it turns messages into core calls and back.
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
 from collections import deque
@@ -17,9 +18,12 @@ import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
@@ -172,11 +176,12 @@ def declare_bool(node: Node, name: str, default: bool, description: str) -> bool
     return value
 
 
-def declare_loop_parameters(node: Node) -> tuple[Scenario, str, str, float]:
+def declare_loop_parameters(node: Node, follows_sim_time: bool = True) -> tuple[Scenario, str, str, float]:
     """The parameters every loop node shares (the ``/**`` section of config/ros/*.yaml).
 
     Returns (scenario, controller key, timing mode, sample period in s). The sample rate
-    defaults to the scenario's step, so the scenario file stays the one source of truth.
+    defaults to the scenario's step, so the scenario file stays the one source of truth. In
+    lockstep a node that ``follows_sim_time`` switches use_sim_time on: one switch, ``timing``.
     """
     name = declare_string(node, "scenario", "slfm", "core scenario name (config/scenarios) or YAML path")
     key = declare_string(node, "controller", "proposed", "controller key in the scenario")
@@ -186,6 +191,8 @@ def declare_loop_parameters(node: Node) -> tuple[Scenario, str, str, float]:
     rate = declare_float(
         node, "rate_hz", 1.0 / scenario.step, 1.0, 20000.0, "sample rate [Hz]", read_only=True
     )
+    if follows_sim_time:
+        node.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, timing == LOCKSTEP)])
     return scenario, key, timing, 1.0 / rate
 
 
@@ -242,18 +249,30 @@ OK, WARN, ERROR = DiagnosticStatus.OK[0], DiagnosticStatus.WARN[0], DiagnosticSt
 
 
 # ---------------------------------------------------------------- main
+def make_executor() -> Executor:
+    """rclpy's EventsExecutor (much less CPU per callback), or the single-threaded one when
+    ``EGESO_EXECUTOR=single`` (a fallback should the experimental executor misbehave)."""
+    if os.environ.get("EGESO_EXECUTOR", "events") == "single":
+        return SingleThreadedExecutor()
+    return EventsExecutor()
+
+
 def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     """Start one node, spin it until SIGINT/SIGTERM, shut down without a traceback.
 
     A configuration or design error stops the node with one line naming the culprit and exit
     status 2 (no output was ever sent, so the actuator stays at its safe 0 V).
     """
-    rclpy.init(args=args if args is not None else sys.argv)
+    try:
+        rclpy.init(args=args if args is not None else sys.argv)
+    except RCLError as exc:
+        print(f"[egeso_smc_ros] cannot start: {str(exc).splitlines()[0]}", file=sys.stderr)
+        return 2
     node: Node | None = None
     code = 0
     try:
         node = factory()
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -17,6 +17,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
@@ -55,7 +56,8 @@ class PlantSimulator(Node):
 
     def __init__(self) -> None:
         super().__init__("plant_simulator")
-        self.scenario, _, self.timing, self.dt = declare_loop_parameters(self)
+        # The simulator is the clock source: it never follows /clock itself.
+        self.scenario, _, self.timing, self.dt = declare_loop_parameters(self, follows_sim_time=False)
         plant = self.scenario.plant
         self.saturation = self.scenario.saturation
         self.dt_ns = period_ns(self.dt)
@@ -101,9 +103,7 @@ class PlantSimulator(Node):
         self.pub_measurement = self.create_publisher(JointState, "measurement", qos)
         self.pub_joint_states = self.create_publisher(JointState, "joint_states", qos)
         self.pub_truth = self.create_publisher(JointState, "ground_truth", qos)
-        self.pub_diag = self.create_publisher(
-            type(diagnostic_array(ns_stamp(0), "", OK, "", {})), "/diagnostics", DIAGNOSTICS_QOS
-        )
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
         self.pub_clock = (
             self.create_publisher(ClockMsg, "/clock", CLOCK_QOS) if self.timing == LOCKSTEP else None
         )

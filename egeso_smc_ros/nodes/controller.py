@@ -1,0 +1,262 @@
+"""controller: the proposed EGESO-SMC, or GESOBC, EGESOBC, LESOSMC, chosen by parameter.
+
+Takes ``estimate`` (from the observer) and ``setpoint`` (from the reference generator); publishes
+``command``: the saturated voltage for the sample, stamped with the stamp of the estimate it
+answers, and ``controller_state`` (u, u before saturation, sigma, sigma*, saturated).
+
+The tuning gains of the sliding-mode controllers (k_s, c1 or c and c_d, alpha, eta) are
+parameters that can be changed live; a new set is checked as a whole by building the controller
+through the core, and refused with the reason if that fails (the old gains stay).
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+
+from ..core.errors import ConfigurationError, DesignError
+from ..core.observer import Estimate
+from ..core.sampled import SampledController, stamp_seconds
+from ..core.scenario import build_controller
+from .common import (
+    DIAGNOSTICS_QOS,
+    ERROR,
+    LOCKSTEP,
+    OK,
+    WARN,
+    RollingStats,
+    ThrottledLog,
+    check_float,
+    declare_loop_parameters,
+    declare_string,
+    diagnostic_array,
+    float_descriptor,
+    joint_state,
+    loop_qos,
+    read_joint_state,
+    run_node,
+    stamp_ns,
+    steady_clock,
+)
+from .observer import estimate_names
+
+#: Tuning gains that may be changed at run time, with their ranges.
+GAIN_RANGES = {"k_s": (1e-6, 1e5), "alpha": (1e-6, 1e5), "eta": (0.0, 1e5), "c1": (1e-6, 1e5)}
+STATE_NAMES = ("u", "u_unsaturated", "sigma", "sigma_star", "saturated")
+
+
+def tuned_spec(spec: Mapping[str, Any], gains: Mapping[str, Any]) -> dict[str, Any]:
+    """The scenario's controller spec with the tuning gains replaced."""
+    out = copy.deepcopy(dict(spec))
+    for name, value in gains.items():
+        if name in ("c1", "c", "c_d"):
+            out["surface"] = {**out.get("surface", {}), name: value}
+        else:
+            out[name] = value
+    return out
+
+
+class ControllerNode(Node):
+    """Runs :class:`~egeso_smc_ros.core.sampled.SampledController` on each estimate."""
+
+    def __init__(self) -> None:
+        super().__init__("controller")
+        self.scenario, self.key, self.timing, self.dt = declare_loop_parameters(self)
+        self.spec = self.scenario.controller_spec(self.key)
+        plant = self.scenario.plant
+        default_joint = "servo" if plant.state_names[0] == "theta" else "y"
+        self.output_joint = declare_string(self, "output_joint", default_joint, "joint name of y and r")
+        self.input_joint = declare_string(self, "input_joint", "motor", "joint name of the voltage command")
+        self.gains = self.declare_gains()
+        observer, controller, _ = build_controller(plant, self.scenario.saturation, self.spec)
+        self.sampled = SampledController(controller, self.dt)
+        self.estimate_names = estimate_names(plant.state_names, observer.k_d)
+        self.n = plant.n
+        reliable = self.timing == LOCKSTEP
+        qos = loop_qos(reliable, depth=100 if reliable else 5)
+        self.pub_command = self.create_publisher(JointState, "command", qos)
+        self.pub_state = self.create_publisher(JointState, "controller_state", qos)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
+        self.create_subscription(JointState, "estimate", self.on_estimate, qos)
+        self.create_subscription(JointState, "setpoint", self.on_setpoint, qos)
+        self.add_on_set_parameters_callback(self.on_set_parameters)
+        self.log = ThrottledLog(self)
+        self.setpoints: dict[int, float] = {}
+        self.latest_r: float | None = None
+        self.pending: dict[int, Estimate] = {}
+        self.last_ns: int | None = None
+        self.last_command: JointState | None = None
+        self.samples = 0
+        self.saturated = False
+        self.sigma = float("nan")
+        self.faults: list[str] = []
+        self.compute = RollingStats(5000)
+        self._rate_window: list[float] = []
+        self.create_timer(1.0, self.publish_diagnostics, clock=steady_clock())
+        self.get_logger().info(f"{self.key} ({controller.name}) at {1.0 / self.dt:.0f} Hz, {self.timing}")
+
+    # ------------------------------------------------------------ parameters
+    def declare_gains(self) -> dict[str, Any]:
+        """Declare the live-tunable gains present in the scenario's spec for this controller."""
+        gains: dict[str, Any] = {}
+        surface = self.spec.get("surface", {})
+        for name, (low, high) in GAIN_RANGES.items():
+            source = surface if name == "c1" else self.spec
+            if name in source:
+                gains[name] = declare_float_gain(self, name, source[name], low, high)
+        if "c" in surface:
+            self.declare_parameter(
+                "c",
+                [float(v) for v in surface["c"]],
+                ParameterDescriptor(
+                    description="sliding surface row c (sigma = c (x-hat - x_ref) + c_d d-hat)",
+                    type=ParameterType.PARAMETER_DOUBLE_ARRAY,
+                ),
+            )
+            self.declare_parameter(
+                "c_d",
+                float(surface.get("c_d", 0.0)),
+                float_descriptor("sliding surface weight of d-hat", -1e5, 1e5),
+            )
+            gains["c"] = list(self.get_parameter("c").value)
+            gains["c_d"] = check_float("c_d", self.get_parameter("c_d").value, -1e5, 1e5)
+        self.spec = tuned_spec(self.spec, gains)
+        return gains
+
+    def on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """Check a new set of gains as a whole; refuse it with the reason, keeping the old."""
+        new = dict(self.gains)
+        try:
+            for p in params:
+                if p.name in GAIN_RANGES:
+                    new[p.name] = check_float(p.name, p.value, *GAIN_RANGES[p.name])
+                elif p.name == "c":
+                    new["c"] = [check_float("c", v, -1e5, 1e5) for v in p.value]
+                elif p.name == "c_d":
+                    new["c_d"] = check_float("c_d", p.value, -1e5, 1e5)
+            if new == self.gains:
+                return SetParametersResult(successful=True)
+            spec = tuned_spec(self.spec, new)
+            _, controller, _ = build_controller(self.scenario.plant, self.scenario.saturation, spec)
+        except (ConfigurationError, DesignError, TypeError, ValueError) as exc:
+            reason = f"refused: {exc}"
+            self.get_logger().warning(f"parameter update {reason}")
+            return SetParametersResult(successful=False, reason=reason)
+        self.sampled.replace(controller)
+        self.gains, self.spec = new, spec
+        self.get_logger().info(f"gains updated: {new}")
+        return SetParametersResult(successful=True)
+
+    # ------------------------------------------------------------ inputs
+    def on_setpoint(self, msg: JointState) -> None:
+        try:
+            r = float(read_joint_state(msg, (self.output_joint,), "position")[0])
+        except ValueError as exc:
+            self.log.warn("setpoint", f"setpoint: dropped ({exc})")
+            return
+        ns = stamp_ns(msg.header.stamp)
+        self.latest_r = r
+        if self.timing == LOCKSTEP:
+            if self.last_ns is not None and ns <= self.last_ns:
+                return
+            self.setpoints[ns] = r
+            if ns in self.pending:
+                self.answer(ns, self.pending.pop(ns), r)
+
+    def on_estimate(self, msg: JointState) -> None:
+        try:
+            values = read_joint_state(msg, self.estimate_names, "position")
+        except ValueError as exc:
+            self.log.warn("estimate", f"estimate: dropped ({exc})")
+            return
+        ns = stamp_ns(msg.header.stamp)
+        if self.last_ns is not None and ns <= self.last_ns:
+            if ns == self.last_ns and self.last_command is not None:
+                self.pub_command.publish(self.last_command)  # a re-sent sample: answer it again
+            return
+        est = Estimate(values[: self.n], values[self.n : -1], float(values[-1]))
+        if self.timing == LOCKSTEP:
+            r = self.setpoints.pop(ns, None)
+            if r is None:
+                self.pending[ns] = est  # the set point of this sample is still on its way
+                return
+        else:
+            if self.latest_r is None:
+                self.log.warn("no_setpoint", "no set point received yet: holding 0 V")
+                self.pub_command.publish(joint_state(ns, (self.input_joint,), effort=(0.0,)))
+                return
+            r = self.latest_r
+        self.answer(ns, est, r)
+
+    def answer(self, ns: int, est: Estimate, r: float) -> None:
+        start = time.perf_counter()
+        t = stamp_seconds(ns)
+        out = self.sampled.update(t, est, r)
+        u = out.u
+        if not np.isfinite(u):
+            self.fault("control law gave a non-finite voltage: sending 0 V")
+            u = 0.0
+        command = joint_state(ns, (self.input_joint,), effort=(u,))
+        self.pub_command.publish(command)
+        self.compute.add(time.perf_counter() - start)
+        self.pub_state.publish(
+            joint_state(
+                ns, STATE_NAMES, (u, out.u_unsaturated, out.sigma, out.sigma_star, float(out.saturated))
+            )
+        )
+        self.last_ns, self.last_command = ns, command
+        # Drop set points of samples that are now in the past.
+        for old in [k for k in self.setpoints if k <= ns]:
+            del self.setpoints[old]
+        self.saturated, self.sigma = out.saturated, out.sigma
+        self.samples += 1
+        self._rate_window.append(time.monotonic())
+
+    def fault(self, message: str) -> None:
+        if message not in self.faults:
+            self.faults.append(message)
+            self.get_logger().error(message)
+
+    def publish_diagnostics(self) -> None:
+        now = time.monotonic()
+        self._rate_window = [t for t in self._rate_window if now - t <= 1.0]
+        level = ERROR if self.faults else WARN if self.samples == 0 else OK
+        message = "; ".join(self.faults) or ("waiting for estimates" if self.samples == 0 else "controlling")
+        values = {
+            "controller": self.key,
+            "samples": self.samples,
+            "rate_hz": float(len(self._rate_window)),
+            "compute_p50_s": self.compute.percentile(50),
+            "compute_p99_s": self.compute.percentile(99),
+            "saturation_active": self.saturated,
+            "sigma": self.sigma,
+            "dropped_messages": sum(self.log.counts.values()),
+            **{f"gain_{k}": v for k, v in self.gains.items()},
+        }
+        self.pub_diag.publish(
+            diagnostic_array(
+                self.get_clock().now().to_msg(), "egeso_smc_ros: controller", level, message, values
+            )
+        )
+
+
+def declare_float_gain(node: Node, name: str, default: Any, low: float, high: float) -> float:
+    node.declare_parameter(name, float(default), float_descriptor(f"tuning gain {name}", low, high))
+    return check_float(name, node.get_parameter(name).value, low, high)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(ControllerNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,122 @@
+"""reference_generator: the set point r(t) and the external disturbance w(t) of a run.
+
+Publishes ``setpoint`` (r for the output joint) and ``disturbance`` (w, used by the plant
+simulator only). Profiles come from the scenario; the parameters ``setpoint_profile`` and
+``disturbance_profile`` take a YAML/JSON mapping to override them, e.g.
+``-p setpoint_profile:="{type: staircase, times: [0, 5, 10], levels: [0.2, 0.5, 0.3]}"``.
+
+In lockstep each /clock tick produces r and w for exactly that sample; in real time a wall
+timer publishes them at ``rate_hz``, t counted from the node's start.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import yaml
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+
+from ..core.errors import ConfigurationError
+from ..core.profiles import Profile, profile_from_dict
+from ..core.sampled import stamp_seconds
+from .common import (
+    CLOCK_QOS,
+    DIAGNOSTICS_QOS,
+    LOCKSTEP,
+    OK,
+    declare_loop_parameters,
+    declare_string,
+    diagnostic_array,
+    joint_state,
+    loop_qos,
+    run_node,
+    stamp_ns,
+    steady_clock,
+)
+
+
+def profile_parameter(text: str, default: Any, name: str) -> Profile:
+    """A profile from a YAML parameter string, or the scenario's when the string is empty."""
+    if not text.strip():
+        return profile_from_dict(default, name)
+    try:
+        spec = yaml.safe_load(text)
+    except yaml.YAMLError:
+        raise ConfigurationError(f"parameter {name}: not valid YAML: {text!r}") from None
+    return profile_from_dict(spec, f"parameter {name}")
+
+
+class ReferenceGenerator(Node):
+    """Evaluates the core's profiles at the sample times and publishes them."""
+
+    def __init__(self) -> None:
+        super().__init__("reference_generator")
+        self.scenario, _, self.timing, self.dt = declare_loop_parameters(self)
+        default_joint = "servo" if self.scenario.plant.state_names[0] == "theta" else "y"
+        self.output_joint = declare_string(self, "output_joint", default_joint, "joint name of y and r")
+        self.setpoint = profile_parameter(
+            declare_string(self, "setpoint_profile", "", "YAML profile of r(t); empty = the scenario's"),
+            self.scenario.setpoint_spec,
+            "setpoint_profile",
+        )
+        self.disturbance = profile_parameter(
+            declare_string(self, "disturbance_profile", "", "YAML profile of w(t); empty = the scenario's"),
+            self.scenario.disturbance_spec,
+            "disturbance_profile",
+        )
+        reliable = self.timing == LOCKSTEP
+        qos = loop_qos(reliable, depth=100 if reliable else 5)
+        self.pub_setpoint = self.create_publisher(JointState, "setpoint", qos)
+        self.pub_disturbance = self.create_publisher(JointState, "disturbance", qos)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
+        self.samples = 0
+        self.last_ns = -1
+        self.r = self.w = 0.0
+        steady = steady_clock()
+        if self.timing == LOCKSTEP:
+            self.create_subscription(ClockMsg, "/clock", self.on_clock, CLOCK_QOS)
+        else:
+            self.start = time.monotonic()
+            self.create_timer(self.dt, self.on_timer, clock=steady)
+        self.create_timer(1.0, self.publish_diagnostics, clock=steady)
+
+    def publish(self, ns: int, t: float) -> None:
+        self.r, self.w = self.setpoint(t), self.disturbance(t)
+        self.pub_setpoint.publish(joint_state(ns, (self.output_joint,), (self.r,)))
+        self.pub_disturbance.publish(joint_state(ns, ("w",), (self.w,)))
+        self.samples += 1
+
+    def on_clock(self, msg: ClockMsg) -> None:
+        ns = stamp_ns(msg.clock)
+        if ns < self.last_ns:
+            self.get_logger().warning("/clock went backwards: restarting the profiles")
+        self.last_ns = ns
+        # Lockstep sim time starts at 0, so the sample time is the profile time.
+        self.publish(ns, stamp_seconds(ns))
+
+    def on_timer(self) -> None:
+        self.publish(self.get_clock().now().nanoseconds, time.monotonic() - self.start)
+
+    def publish_diagnostics(self) -> None:
+        values = {"samples": self.samples, "setpoint": self.r, "disturbance": self.w, "timing": self.timing}
+        self.pub_diag.publish(
+            diagnostic_array(
+                self.get_clock().now().to_msg(),
+                "egeso_smc_ros: reference_generator",
+                OK,
+                "publishing",
+                values,
+            )
+        )
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(ReferenceGenerator, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
