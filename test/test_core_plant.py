@@ -13,6 +13,7 @@ Truth used here
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -151,3 +152,17 @@ def test_unknown_preset() -> None:
     """An unknown preset name lists the known ones."""
     with pytest.raises(ConfigurationError, match=r"plant\.preset: unknown 'example3'.*example1"):
         plants.preset("example3")
+
+
+def test_internal_terms_past_the_float_range_are_silent() -> None:
+    """exp beyond the float range gives inf, sin(inf) nan, and the derivative of such a state
+    holds inf/nan, all without a numpy warning (the simulation's divergence check stops there).
+    Values in range are numpy's own."""
+    p = plants.example1()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert p.disturbance(np.array([800.0, 0.0]), 0.0) == np.inf
+        assert p.disturbance(np.array([2.0, 0.0]), 0.5) == float(np.exp(2.0)) + 0.5
+        assert np.isnan(plants.InternalDisturbance("sin", 0)(np.array([np.inf])))
+        assert not np.all(np.isfinite(p.derivative(np.array([800.0, 0.0]), 0.0, 0.0)))
+        assert not np.all(np.isfinite(p.derivative(np.array([np.inf, 1.0]), 0.0, 0.0)))

@@ -190,21 +190,39 @@ def test_divergence_stops_the_run_without_overflow(mode: str) -> None:
     assert np.max(np.abs(res.x)) > 1e6  # it really was running away
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=RuntimeWarning,
-    reason="core bug: d_int = exp(x1) overflows (x1 > 709) long before the 1e12 divergence "
-    "bound, so numpy overflow/invalid warnings leak out of simulate()",
+@pytest.mark.parametrize(
+    ("mode", "engine"), [("continuous", "generic"), ("continuous", "affine"), ("sampled", "auto")]
 )
-def test_divergence_with_exponential_internal_disturbance_is_silent() -> None:
-    """Example 1 preset (d = exp(x1) + w) with a huge disturbance: should stop cleanly too."""
+def test_divergence_with_exponential_internal_disturbance_is_silent(mode: str, engine: str) -> None:
+    """Example 1 preset (d = exp(x1) + w) with a huge disturbance: stops cleanly too.
+
+    exp(x1) overflows (x1 > 709) long before the 1e12 divergence bound; the run must still stop
+    at the divergence check with ``diverged_at`` set and no numpy warning escaping, in every
+    engine and mode.
+    """
     p = plants.example1()
     obs = ExtendedStateObserver(p, 0, poles=[-5.0] * 3)
     loop = ClosedLoop(p, obs, GESOBC(p, [-4.0, -4.0]), disturbance=Constant(1e3), x0=[1.0, 0.0])
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        res = simulate(loop, 2.0, 1e-3)
+        res = simulate(loop, 2.0, 1e-3, mode, engine=engine)
     assert res.diverged_at is not None
+    assert 0.0 < res.diverged_at < 2.0
+    assert res.t[-1] < res.diverged_at
+    assert np.all(np.isfinite(res.x)) and np.all(np.isfinite(res.u))
+
+
+@pytest.mark.parametrize("substeps", [1, 4])
+def test_sampled_plant_overflow_is_silent(substeps: int) -> None:
+    """Several RK4 substeps per sample: exp(x1) overflows inside one sample period, silently."""
+    p = plants.example1()
+    obs = ExtendedStateObserver(p, 0, poles=[-5.0] * 3)
+    loop = ClosedLoop(p, obs, GESOBC(p, [-4.0, -4.0]), disturbance=Constant(1e3), x0=[1.0, 0.0])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        res = simulate(loop, 2.0, 1e-3, "sampled", plant_substeps=substeps)
+    assert res.diverged_at is not None
+    assert np.all(np.isfinite(res.x))
 
 
 @pytest.mark.parametrize(

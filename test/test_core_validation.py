@@ -18,7 +18,7 @@ from typing import Any
 import pytest
 import yaml
 
-from egeso_smc_ros.core.errors import ConfigurationError
+from egeso_smc_ros.core.errors import ConfigurationError, DesignError
 from egeso_smc_ros.core.scenario import Scenario, load_scenario, parse_scenario
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "config" / "scenarios"
@@ -182,13 +182,19 @@ CASES = [
         "controller not a mapping",
         _set(("controllers", "proposed"), [1, 2]),
         "proposed",
-        r"controllers\.proposed",
+        r"^bad\.yaml: controllers\.proposed: expected a mapping, got list$",
+    ),
+    (
+        "controller is null",
+        _set(("controllers", "proposed"), None),
+        "proposed",
+        r"^bad\.yaml: controllers\.proposed: expected a mapping, got NoneType$",
     ),
     (
         "unknown controller field",
         _set(("controllers", "proposed", "gain"), 3.0),
         "proposed",
-        r"controllers\.proposed.*unknown field\(s\) \['gain'\]",
+        r"^bad\.yaml: controllers\.proposed: unknown field\(s\) \['gain'\]",
     ),
     (
         "missing alpha",
@@ -272,7 +278,13 @@ CASES = [
         "state feedback poles not Hurwitz",
         _set(("controllers", "gesobc", "state_feedback"), {"poles": [-2.0, 3.0]}),
         "gesobc",
-        r"controller\.poles: not Hurwitz",
+        r"^bad\.yaml: controllers\.gesobc\.state_feedback\.poles: not Hurwitz",
+    ),
+    (
+        "state feedback poles count",
+        _set(("controllers", "egesobc", "state_feedback"), {"poles": [-2.0]}),
+        "egesobc",
+        r"^bad\.yaml: controllers\.egesobc\.state_feedback\.poles: expected 2 poles",
     ),
     (
         "state feedback surface without k_s",
@@ -339,7 +351,31 @@ def test_bad_field_raises_one_clear_error(
     """One ConfigurationError (a ValueError) whose message names the source file and the field."""
     with pytest.raises(ConfigurationError, match=match) as info:
         _load_and_build(_edited(edit), key)
-    assert str(info.value).startswith(SOURCE)
+    message = str(info.value)
+    assert message.startswith(SOURCE)
+    assert f"controllers.{key}.{key}" not in message  # the controller named once
+    assert "controller.poles" not in message
+
+
+def test_design_error_names_the_file_and_the_controller() -> None:
+    """A non-Hurwitz state_feedback.gain is a DesignError; it carries the same prefix."""
+    edit = _set(("controllers", "gesobc", "state_feedback"), {"gain": [4.0, 4.0]})
+    with pytest.raises(
+        DesignError, match=r"^bad\.yaml: controllers\.gesobc\.state_feedback: A \+ Bu Kx is not Hurwitz"
+    ):
+        _load_and_build(_edited(edit), "gesobc")
+
+
+def test_uncontrollable_pair_names_the_state_feedback_poles() -> None:
+    """poles on an uncontrollable plant: the DesignError names state_feedback.poles."""
+    plant = {**MATRIX_PLANT, "A": [[-1.0, 1.0], [0.0, -2.0]], "Bu": [1.0, 0.0]}
+    data = _edited(_set(("plant",), plant))
+    data["controllers"]["gesobc"]["state_feedback"] = {"poles": [-3.0, -4.0]}
+    with pytest.raises(
+        DesignError,
+        match=r"^bad\.yaml: controllers\.gesobc\.state_feedback\.poles: the pair is not controllable",
+    ):
+        _load_and_build(data, "gesobc")
 
 
 def test_unknown_controller_key() -> None:
@@ -389,38 +425,53 @@ def test_scenario_from_a_written_file_and_search_path(
     assert load_scenario("mine").name == "mine"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="core bug: scenario.build_controller passes reaching_phase_elimination through bool(), "
-    "so the string 'false' (or any non-empty text) silently turns it on",
-)
-def test_reaching_phase_elimination_must_be_a_boolean() -> None:
-    """A quoted "false" must not silently mean true."""
-    data = _edited(_set(("controllers", "proposed", "reaching_phase_elimination"), "false"))
-    with pytest.raises(ConfigurationError, match="reaching_phase_elimination"):
+@pytest.mark.parametrize("value", ["false", "true", 0, 1, None])
+def test_reaching_phase_elimination_must_be_a_boolean(value: object) -> None:
+    """A quoted "false" (or a number) must not silently mean true: only a YAML boolean."""
+    data = _edited(_set(("controllers", "proposed", "reaching_phase_elimination"), value))
+    with pytest.raises(
+        ConfigurationError, match=r"^bad\.yaml: controllers\.proposed\.reaching_phase_elimination: "
+    ):
         _load_and_build(data, "proposed")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="core bug: scenario.parse_plant converts internal_disturbance.state with int(), "
-    "raising a bare ValueError (no field name) for text and truncating 1.7 to 1",
-)
-@pytest.mark.parametrize("state", ["x1", 1.7])
+@pytest.mark.parametrize("value", [True, False])
+def test_reaching_phase_elimination_boolean_is_used(value: bool) -> None:
+    """true and false reach the controller as given."""
+    data = _edited(_set(("controllers", "proposed", "reaching_phase_elimination"), value))
+    loop = parse_scenario(data, SOURCE).build_loop("proposed")
+    assert loop.controller.reaching_phase_elimination is value
+
+
+@pytest.mark.parametrize("state", ["x1", 1.7, 1.0, True, None, [0]])
 def test_internal_disturbance_state_must_be_an_index(state: object) -> None:
-    """A non-integer state index is refused, naming the field."""
+    """A non-integer state index (text, a float, a boolean) is refused, naming the field."""
     plant = {**MATRIX_PLANT, "internal_disturbance": {"function": "exp", "state": state}}
-    with pytest.raises(ConfigurationError, match=r"internal_disturbance\.state"):
+    with pytest.raises(
+        ConfigurationError, match=r"^bad\.yaml: plant\.internal_disturbance\.state: expected an integer"
+    ):
         _load_and_build(_edited(_set(("plant",), plant)), "proposed")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="core bug: scenario.parse_plant calls tuple() on state_names, so a number raises a bare "
-    "TypeError and a string is split into characters",
-)
-def test_state_names_must_be_a_list() -> None:
-    """state_names: 5 is refused with a ConfigurationError naming plant.state_names."""
-    plant = {**MATRIX_PLANT, "state_names": 5}
-    with pytest.raises(ConfigurationError, match=r"plant\.state_names"):
+def test_internal_disturbance_state_integer_is_used() -> None:
+    """An integer index selects the state of the internal term."""
+    plant = {**MATRIX_PLANT, "internal_disturbance": {"function": "exp", "state": 1}}
+    sc = _load_and_build(_edited(_set(("plant",), plant)), "proposed")
+    assert sc.plant.internal.state == 1
+
+
+@pytest.mark.parametrize("names", [5, "ab", ["x", 2], {"x": 1}])
+def test_state_names_must_be_a_list(names: object) -> None:
+    """state_names that is not a list of strings is refused, naming plant.state_names."""
+    plant = {**MATRIX_PLANT, "state_names": names}
+    with pytest.raises(
+        ConfigurationError, match=r"^bad\.yaml: plant\.state_names: expected a list of strings"
+    ):
         _load_and_build(_edited(_set(("plant",), plant)), "proposed")
+
+
+def test_state_names_list_is_used() -> None:
+    """A list of strings names the states."""
+    plant = {**MATRIX_PLANT, "state_names": ["position", "velocity"]}
+    sc = _load_and_build(_edited(_set(("plant",), plant)), "proposed")
+    assert sc.plant.state_names == ("position", "velocity")

@@ -56,7 +56,9 @@ def test_package_xml_declares_dependencies() -> None:
 
 @pytest.mark.slow
 def test_colcon_build_installs_every_executable(tmp_path: Path) -> None:
-    colcon = shutil.which("colcon")
+    # The venv's colcon when its bin/ is not on PATH (pytest run by the venv's python directly).
+    beside_python = Path(sys.executable).parent / "colcon"
+    colcon = shutil.which("colcon") or (str(beside_python) if beside_python.is_file() else None)
     if colcon is None:
         pytest.fail("colcon is not installed (scripts/setup_venv.sh installs it)")
     # Build from a copy so that the build never writes into the source tree.

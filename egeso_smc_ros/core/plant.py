@@ -11,6 +11,7 @@ external disturbance profile (the paper's d(x, w(t), t)). Presets:
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -18,12 +19,33 @@ import numpy as np
 
 from .errors import ConfigurationError, as_finite_float, as_matrix
 
+#: Below this argument exp cannot overflow (the float range ends at exp(709.78...)).
+_EXP_SAFE = 709.0
+
+
+def _exp(x: np.ndarray, i: int) -> float:
+    """exp(x[i]); inf past the float range, without numpy's overflow warning."""
+    v = x[i]
+    if v < _EXP_SAFE:
+        return float(np.exp(v))
+    with np.errstate(over="ignore"):
+        return float(np.exp(v))
+
+
+def _sin(x: np.ndarray, i: int) -> float:
+    """sin(x[i]); nan for an infinite argument, without numpy's invalid-value warning."""
+    v = x[i]
+    return math.nan if math.isinf(v) else float(np.sin(v))
+
+
 #: Internal nonlinear disturbance terms d_int(x), by name; each takes the state vector.
+#: Past a divergence they return inf or nan silently; the simulation's divergence check stops
+#: the run there.
 INTERNAL_TERMS: dict[str, Callable[[np.ndarray, int], float]] = {
     "none": lambda x, i: 0.0,
-    "exp": lambda x, i: float(np.exp(x[i])),
+    "exp": _exp,
     "tanh": lambda x, i: float(np.tanh(x[i])),
-    "sin": lambda x, i: float(np.sin(x[i])),
+    "sin": _sin,
 }
 
 
@@ -119,8 +141,16 @@ class LinearPlant:
         return self.internal(x) + w
 
     def derivative(self, x: np.ndarray, u: float, w: float) -> np.ndarray:
-        """x' = A x + Bu u + Bf d(x, w) for an already saturated input u (eq. 1)."""
-        return self.A @ x + self.Bu[:, 0] * u + self.Bf[:, 0] * self.disturbance(x, w)
+        """x' = A x + Bu u + Bf d(x, w) for an already saturated input u (eq. 1).
+
+        Past a divergence (d non-finite, e.g. exp(x1) beyond the float range) the result holds
+        inf or nan, computed without numpy warnings; the divergence check then stops the run.
+        """
+        d = self.disturbance(x, w)
+        if math.isfinite(d):
+            return self.A @ x + self.Bu[:, 0] * u + self.Bf[:, 0] * d
+        with np.errstate(over="ignore", invalid="ignore"):
+            return self.A @ x + self.Bu[:, 0] * u + self.Bf[:, 0] * d
 
     def output(self, x: np.ndarray) -> float:
         """y = C x."""

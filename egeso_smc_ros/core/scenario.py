@@ -7,6 +7,7 @@ an error names the file and the field.
 
 from __future__ import annotations
 
+import numbers
 import os
 import sys
 import warnings
@@ -20,7 +21,7 @@ import yaml
 
 from .compensator import synthesize_compensator
 from .controllers import EGESOBC, EGESOSMC, GESOBC, LESOSMC, Controller, equivalent_state_feedback
-from .errors import ConfigurationError, as_finite_float, as_matrix
+from .errors import ConfigurationError, DesignError, as_finite_float, as_matrix
 from .observer import ExtendedStateObserver
 from .placement import state_feedback_gain
 from .plant import InternalDisturbance, LinearPlant, Saturation, preset
@@ -67,6 +68,21 @@ def _check_keys(spec: object, allowed: set[str], where: str) -> Mapping[str, Any
     if extra:
         raise ConfigurationError(f"{where}: unknown field(s) {sorted(extra)} (allowed: {sorted(allowed)})")
     return spec
+
+
+def _prefixed(where: str, message: str) -> str:
+    """``message`` (a field relative to one controller spec) prefixed with ``where``.
+
+    The design code names the controller spec itself ``controller`` (``controller: ...``,
+    ``controller.state_feedback: ...``); that name is replaced by ``where``.
+    """
+    for head in ("controller:", "controller."):
+        if message.startswith(head):
+            message = message[len("controller") :]
+            break
+    else:
+        message = f".{message}"
+    return f"{where}{message}"
 
 
 def scenario_dirs() -> list[Path]:
@@ -133,8 +149,8 @@ class Scenario:
         where = f"{self.source}: controllers.{key}"
         try:
             observer, controller, x_hat0 = build_controller(self.plant, self.saturation, spec)
-        except ConfigurationError as exc:
-            raise ConfigurationError(f"{where}.{exc}") from None
+        except (ConfigurationError, DesignError) as exc:
+            raise type(exc)(_prefixed(where, str(exc))) from None
         return ClosedLoop(
             plant=self.plant,
             observer=observer,
@@ -171,6 +187,14 @@ def parse_plant(spec: object, where: str = "plant") -> tuple[LinearPlant, Satura
         raise ConfigurationError(f"{where}: missing {missing} (or give a 'preset')")
     internal = spec.get("internal_disturbance") or {}
     internal = _check_keys(internal, {"function", "state", "gain"}, f"{where}.internal_disturbance")
+    state = internal.get("state", 0)
+    if not isinstance(state, numbers.Integral) or isinstance(state, bool):
+        raise ConfigurationError(
+            f"{where}.internal_disturbance.state: expected an integer state index, got {state!r}"
+        )
+    names = spec.get("state_names", [])
+    if not isinstance(names, (list, tuple)) or not all(isinstance(name, str) for name in names):
+        raise ConfigurationError(f"{where}.state_names: expected a list of strings, got {names!r}")
     plant = LinearPlant(
         A=spec["A"],
         Bu=spec["Bu"],
@@ -178,10 +202,10 @@ def parse_plant(spec: object, where: str = "plant") -> tuple[LinearPlant, Satura
         C=spec["C"],
         internal=InternalDisturbance(
             str(internal.get("function", "none")),
-            int(internal.get("state", 0)),
+            int(state),
             as_finite_float(internal.get("gain", 1.0), f"{where}.internal_disturbance.gain"),
         ),
-        state_names=tuple(spec.get("state_names", ())),
+        state_names=tuple(names),
     )
     return plant, saturation
 
@@ -194,7 +218,12 @@ def _state_feedback(plant: LinearPlant, spec: object, where: str) -> np.ndarray:
     if "gain" in spec:
         return as_matrix(spec["gain"], f"{where}.gain", (1, plant.n))[0]
     if "poles" in spec:
-        return state_feedback_gain(plant.A, plant.Bu, spec["poles"])[0]
+        try:
+            return state_feedback_gain(plant.A, plant.Bu, spec["poles"])[0]
+        except (ConfigurationError, DesignError) as exc:
+            # placement names the field "controller.poles"; here it is <where>.poles.
+            message = str(exc).replace("controller.poles", f"{where}.poles", 1)
+            raise type(exc)(message) from None
     if "k_s" not in spec:
         raise ConfigurationError(f"{where}.k_s: missing (needed with 'surface')")
     surface = _surface(plant, spec["surface"], f"{where}.surface")
@@ -252,12 +281,18 @@ def _observer(
 def build_controller(
     plant: LinearPlant, saturation: Saturation, spec: Mapping[str, Any]
 ) -> tuple[ExtendedStateObserver, Controller, str | np.ndarray]:
-    """Observer, controller and x-hat(0) from one controller spec (see the scenario files)."""
-    kind = spec.get("type") if isinstance(spec, Mapping) else None
+    """Observer, controller and x-hat(0) from one controller spec (see the scenario files).
+
+    Errors name the field relative to the spec (``k_s: ...``), the spec itself as
+    ``controller`` (``controller: unknown field(s) ...``).
+    """
+    if not isinstance(spec, Mapping):
+        raise ConfigurationError(f"controller: expected a mapping, got {type(spec).__name__}")
+    kind = spec.get("type")
     if kind not in CONTROLLER_TYPES:
         known = ", ".join(CONTROLLER_TYPES)
         raise ConfigurationError(f"type: unknown controller type {kind!r} (known: {known})")
-    _check_keys(spec, _CONTROLLER_KEYS[kind], str(kind))
+    _check_keys(spec, _CONTROLLER_KEYS[kind], "controller")
     default_k_d: str | int = "auto" if kind in ("egesobc", "proposed") else 0
     observer, x_hat0 = _observer(plant, spec.get("observer", {}), default_k_d, "observer")
     reading = str(spec.get("disturbance_derivative", "estimate_rate"))
@@ -295,12 +330,17 @@ def build_controller(
         else:
             if "alpha" not in spec:
                 raise ConfigurationError("alpha: missing")
+            elimination = spec.get("reaching_phase_elimination", True)
+            if not isinstance(elimination, (bool, np.bool_)):
+                raise ConfigurationError(
+                    f"reaching_phase_elimination: expected a boolean (true or false), got {elimination!r}"
+                )
             controller = EGESOSMC(
                 plant,
                 surface,
                 spec["k_s"],
                 spec["alpha"],
-                bool(spec.get("reaching_phase_elimination", True)),
+                bool(elimination),
                 saturation,
                 reading,
             )

@@ -278,22 +278,25 @@ def simulate(
             return evaluate(t, X)[0]
 
         X = np.concatenate([x, z, zeta])
-        for k in range(steps + 1):
-            t = sample_time(k, dt)
-            if _diverged(X):
-                diverged_at = t
-                break
-            k1, out, est, y = evaluate(t, X)
-            w = loop.disturbance(t)
-            xs = X[:n]
-            rec.add(t, xs, X[n : n + nz], y, loop.setpoint(t), w, plant.disturbance(xs, w), out, est)
-            if k == steps:
-                break
-            h = dt
-            k2 = f(t + 0.5 * h, X + 0.5 * h * k1)
-            k3 = f(t + 0.5 * h, X + 0.5 * h * k2)
-            k4 = f(t + h, X + h * k3)
-            X = X + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        # Past a divergence (e.g. exp(x1) beyond the float range, long before the bound) a step
+        # yields inf or nan; that is silent here and the check at the next sample stops the run.
+        with np.errstate(over="ignore", invalid="ignore"):
+            for k in range(steps + 1):
+                t = sample_time(k, dt)
+                if _diverged(X):
+                    diverged_at = t
+                    break
+                k1, out, est, y = evaluate(t, X)
+                w = loop.disturbance(t)
+                xs = X[:n]
+                rec.add(t, xs, X[n : n + nz], y, loop.setpoint(t), w, plant.disturbance(xs, w), out, est)
+                if k == steps:
+                    break
+                h = dt
+                k2 = f(t + 0.5 * h, X + 0.5 * h * k1)
+                k3 = f(t + 0.5 * h, X + 0.5 * h * k2)
+                k4 = f(t + h, X + h * k3)
+                X = X + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
     else:
         sampled_plant = SampledPlant(plant, x, plant_substeps)
         sampled_observer = SampledObserver(observer, loop.x_hat0, dt)

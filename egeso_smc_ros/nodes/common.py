@@ -6,7 +6,6 @@ Nothing here computes control math; it turns messages into core calls and back.
 from __future__ import annotations
 
 import math
-import os
 import sys
 import time
 from collections import deque
@@ -20,16 +19,15 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
-from rclpy.experimental import EventsExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
 from ..core.errors import ConfigurationError, DesignError
 from ..core.sampled import NANOSECONDS
 from ..core.scenario import Scenario, load_scenario
+from .executor import LoopExecutor
 
 TIMING_MODES = ("lockstep", "realtime")
 LOCKSTEP, REALTIME = TIMING_MODES
@@ -176,12 +174,15 @@ def declare_bool(node: Node, name: str, default: bool, description: str) -> bool
     return value
 
 
-def declare_loop_parameters(node: Node, follows_sim_time: bool = True) -> tuple[Scenario, str, str, float]:
+def declare_loop_parameters(node: Node) -> tuple[Scenario, str, str, float]:
     """The parameters every loop node shares (the ``/**`` section of config/ros/*.yaml).
 
     Returns (scenario, controller key, timing mode, sample period in s). The sample rate
-    defaults to the scenario's step, so the scenario file stays the one source of truth. In
-    lockstep a node that ``follows_sim_time`` switches use_sim_time on: one switch, ``timing``.
+    defaults to the scenario's step, so the scenario file stays the one source of truth.
+
+    In lockstep every stamp is sim time, set by the simulator's /clock; the observer and the
+    controller work on the stamps of their inputs and need no clock subscription of their own
+    (``use_sim_time`` may still be set; it costs one /clock delivery per sample and node).
     """
     name = declare_string(node, "scenario", "slfm", "core scenario name (config/scenarios) or YAML path")
     key = declare_string(node, "controller", "proposed", "controller key in the scenario")
@@ -191,8 +192,6 @@ def declare_loop_parameters(node: Node, follows_sim_time: bool = True) -> tuple[
     rate = declare_float(
         node, "rate_hz", 1.0 / scenario.step, 1.0, 20000.0, "sample rate [Hz]", read_only=True
     )
-    if follows_sim_time:
-        node.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, timing == LOCKSTEP)])
     return scenario, key, timing, 1.0 / rate
 
 
@@ -227,6 +226,13 @@ class RollingStats:
         return float(np.percentile(self.values, q)) if self.values else float("nan")
 
 
+def diagnostic_stamp(node: Node, timing: str, last_sample_ns: int | None) -> Time:
+    """Stamp for /diagnostics: the latest sample's (sim) time in lockstep, else the node clock."""
+    if timing == LOCKSTEP and last_sample_ns is not None:
+        return ns_stamp(last_sample_ns)
+    return node.get_clock().now().to_msg()
+
+
 def diagnostic_array(
     stamp: Time, name: str, level: int, message: str, values: dict[str, Any], hardware_id: str = ""
 ) -> DiagnosticArray:
@@ -249,14 +255,6 @@ OK, WARN, ERROR = DiagnosticStatus.OK[0], DiagnosticStatus.WARN[0], DiagnosticSt
 
 
 # ---------------------------------------------------------------- main
-def make_executor() -> Executor:
-    """rclpy's EventsExecutor (much less CPU per callback), or the single-threaded one when
-    ``EGESO_EXECUTOR=single`` (a fallback should the experimental executor misbehave)."""
-    if os.environ.get("EGESO_EXECUTOR", "events") == "single":
-        return SingleThreadedExecutor()
-    return EventsExecutor()
-
-
 def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     """Start one node, spin it until SIGINT/SIGTERM, shut down without a traceback.
 
@@ -272,9 +270,7 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     code = 0
     try:
         node = factory()
-        executor = make_executor()
-        executor.add_node(node)
-        executor.spin()
+        LoopExecutor(node).spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ConfigurationError, DesignError) as exc:

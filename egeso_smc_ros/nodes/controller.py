@@ -39,6 +39,7 @@ from .common import (
     declare_loop_parameters,
     declare_string,
     diagnostic_array,
+    diagnostic_stamp,
     float_descriptor,
     joint_state,
     loop_qos,
@@ -244,7 +245,11 @@ class ControllerNode(Node):
         }
         self.pub_diag.publish(
             diagnostic_array(
-                self.get_clock().now().to_msg(), "egeso_smc_ros: controller", level, message, values
+                diagnostic_stamp(self, self.timing, self.last_ns),
+                "egeso_smc_ros: controller",
+                level,
+                message,
+                values,
             )
         )
 

@@ -27,6 +27,7 @@ from .common import (
     declare_loop_parameters,
     declare_string,
     diagnostic_array,
+    diagnostic_stamp,
     joint_state,
     loop_qos,
     read_joint_state,
@@ -128,7 +129,11 @@ class ObserverNode(Node):
         }
         self.pub_diag.publish(
             diagnostic_array(
-                self.get_clock().now().to_msg(), "egeso_smc_ros: observer", level, message, values
+                diagnostic_stamp(self, self.timing, self.last_ns),
+                "egeso_smc_ros: observer",
+                level,
+                message,
+                values,
             )
         )
 

@@ -38,6 +38,7 @@ from .common import (
     declare_loop_parameters,
     declare_string,
     diagnostic_array,
+    diagnostic_stamp,
     joint_state,
     loop_qos,
     ns_stamp,
@@ -56,8 +57,7 @@ class PlantSimulator(Node):
 
     def __init__(self) -> None:
         super().__init__("plant_simulator")
-        # The simulator is the clock source: it never follows /clock itself.
-        self.scenario, _, self.timing, self.dt = declare_loop_parameters(self, follows_sim_time=False)
+        self.scenario, _, self.timing, self.dt = declare_loop_parameters(self)
         plant = self.scenario.plant
         self.saturation = self.scenario.saturation
         self.dt_ns = period_ns(self.dt)
@@ -95,6 +95,17 @@ class PlantSimulator(Node):
             "wait_for_peers",
             True,
             "lockstep: start only once observer, controller and generator are up",
+        )
+        self.required_recorders = int(
+            declare_float(
+                self,
+                "required_recorders",
+                0,
+                0,
+                100,
+                "lockstep: also wait for this many ground_truth subscribers (recorders)",
+                read_only=True,
+            )
         )
         self.is_slfm = plant.state_names == SLFM_STATE_NAMES
         self.sim = SampledPlant(plant, self.scenario.x0, substeps)
@@ -155,7 +166,9 @@ class PlantSimulator(Node):
         else:
             self.pub_joint_states.publish(joint_state(ns, names, x))
         self.pub_truth.publish(
-            joint_state(ns, (*names, "d", "w"), (*x, self.sim.disturbance(self.w), self.w))
+            joint_state(
+                ns, (*names, "d", "w", "u_prev"), (*x, self.sim.disturbance(self.w), self.w, self.u_applied)
+            )
         )
         self.sample_wall = time.perf_counter()
         self.pub_measurement.publish(
@@ -226,6 +239,7 @@ class PlantSimulator(Node):
             self.pub_measurement.get_subscription_count() > 0,
             self.count_publishers(self.resolve_topic_name("command")) > 0,
         ]
+        needed.append(self.pub_truth.get_subscription_count() >= self.required_recorders)
         if self.use_disturbance:
             needed.append(self.count_publishers(self.resolve_topic_name("disturbance")) > 0)
             needed.append(self.pub_clock is None or self.pub_clock.get_subscription_count() > 0)
@@ -333,7 +347,7 @@ class PlantSimulator(Node):
         }
         self.pub_diag.publish(
             diagnostic_array(
-                self.get_clock().now().to_msg(),
+                diagnostic_stamp(self, self.timing, self.sample_ns),
                 "egeso_smc_ros: plant_simulator",
                 level,
                 message,

@@ -31,6 +31,7 @@ from .common import (
     declare_loop_parameters,
     declare_string,
     diagnostic_array,
+    diagnostic_stamp,
     joint_state,
     loop_qos,
     run_node,
@@ -105,7 +106,7 @@ class ReferenceGenerator(Node):
         values = {"samples": self.samples, "setpoint": self.r, "disturbance": self.w, "timing": self.timing}
         self.pub_diag.publish(
             diagnostic_array(
-                self.get_clock().now().to_msg(),
+                diagnostic_stamp(self, self.timing, (self.last_ns if self.last_ns >= 0 else None)),
                 "egeso_smc_ros: reference_generator",
                 OK,
                 "publishing",

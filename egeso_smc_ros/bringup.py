@@ -1,0 +1,305 @@
+"""The main job: the closed loop over ROS topics, four nodes in four processes.
+
+Usage::
+
+    python -m egeso_smc_ros.bringup --scenario slfm --controller proposed \\
+        [--mode lockstep|realtime] [--duration S] [--json FILE]
+
+Starts plant_simulator, observer, controller and reference_generator as separate processes with
+the scenario's parameter file (config/ros/<scenario>.yaml), watches the run from a small monitor
+node, stops the nodes with SIGINT when the simulator reports the run complete, and prints the
+paper's indices and the loop figures (steps, missed periods, latency).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .core.errors import ConfigurationError, DesignError
+from .core.metrics import overshoot, performance_indices, settling_time
+from .core.sampled import stamp_seconds
+from .core.scenario import Scenario, find_scenario, load_scenario
+
+NODES = ("plant_simulator", "observer", "controller", "reference_generator")
+TIMINGS = ("lockstep", "realtime")
+
+
+@dataclass
+class LoopRecord:
+    """What the monitor saw, by sample stamp (ns)."""
+
+    truth: dict[int, np.ndarray] = field(default_factory=dict)
+    setpoint: dict[int, float] = field(default_factory=dict)
+    command: dict[int, float] = field(default_factory=dict)
+    plant_status: dict[str, str] = field(default_factory=dict)
+    finished: bool = False
+
+
+@dataclass
+class BringupResult:
+    """A finished run: sample arrays (one row per sample) and the loop figures."""
+
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    r: np.ndarray
+    u: np.ndarray
+    loop: dict[str, float]
+    exit_codes: dict[str, int | None]
+
+    def indices(self, transient_end: float | None = None) -> dict[str, float]:
+        """The paper's indices plus overshoot, settling time, peak |u| and peak |x2|."""
+        out = performance_indices(self.t, self.y - self.r, self.u)
+        mask = self.t < transient_end if transient_end is not None else np.ones(len(self.t), bool)
+        r_final, y0 = float(self.r[mask][-1]), float(self.y[0])
+        out["overshoot_percent"] = overshoot(self.t[mask], self.y[mask], r_final, y0)
+        out["settling_time_s"] = settling_time(self.t[mask], self.y[mask], r_final, y0)
+        out["peak_abs_u"] = float(np.max(np.abs(self.u)))
+        if self.x.shape[1] >= 2:
+            out["peak_abs_x2"] = float(np.max(np.abs(self.x[:, 1])))
+        return out
+
+
+def ros_parameter_file(scenario: Scenario) -> Path | None:
+    """config/ros/<scenario>.yaml beside the scenario files, if there is one."""
+    path = find_scenario(scenario.source).parent.parent / "ros" / f"{scenario.name}.yaml"
+    return path if path.is_file() else None
+
+
+def _overlay(folder: Path, scenario: str, controller: str, timing: str, duration: float) -> Path:
+    """Parameters of this run, given per node name so that they win over the scenario file."""
+    shared = f"    scenario: {json.dumps(scenario)}\n    controller: {controller}\n    timing: {timing}\n"
+    text = "".join(f"{node}:\n  ros__parameters:\n{shared}" for node in NODES)
+    text = text.replace(
+        "plant_simulator:\n  ros__parameters:\n",
+        f"plant_simulator:\n  ros__parameters:\n    duration: {duration}\n    required_recorders: 1\n",
+    )
+    path = folder / "run.yaml"
+    path.write_text(text)
+    return path
+
+
+def _monitor(record: LoopRecord, timing: str, context: object):
+    """A node that records ground truth, set points, commands and the simulator's status."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+
+    from .nodes.common import DIAGNOSTICS_QOS, LOCKSTEP, loop_qos, stamp_ns
+
+    node = Node("bringup_monitor", context=context, start_parameter_services=False)
+    qos = loop_qos(timing == LOCKSTEP, depth=1000)
+
+    def on_truth(msg: JointState) -> None:
+        record.truth[stamp_ns(msg.header.stamp)] = np.array(msg.position, dtype=float)
+
+    def on_setpoint(msg: JointState) -> None:
+        record.setpoint[stamp_ns(msg.header.stamp)] = float(msg.position[0])
+
+    def on_command(msg: JointState) -> None:
+        record.command[stamp_ns(msg.header.stamp)] = float(msg.effort[0])
+
+    def on_diagnostics(msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name.endswith("plant_simulator"):
+                record.plant_status = {kv.key: kv.value for kv in status.values}
+                record.finished = record.plant_status.get("finished") == "True"
+
+    node.create_subscription(JointState, "ground_truth", on_truth, qos)
+    node.create_subscription(JointState, "setpoint", on_setpoint, qos)
+    node.create_subscription(JointState, "command", on_command, qos)
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, DIAGNOSTICS_QOS)
+    return node
+
+
+def _assemble(record: LoopRecord, scenario: Scenario, exit_codes: dict[str, int | None]) -> BringupResult:
+    """Sample arrays from the recorded messages; u_k is the voltage applied over [t_k, t_k+1)."""
+    stamps = sorted(record.truth)
+    if len(stamps) < 2:
+        raise RuntimeError("bringup: the monitor received fewer than two samples")
+    n = scenario.plant.n
+    truth = np.array([record.truth[s] for s in stamps])
+    x = truth[:, :n]
+    applied = truth[1:, n + 2]  # u_prev of sample k+1 = u applied over [t_k, t_k+1)
+    last = record.command.get(stamps[-1], applied[-1])
+    u = np.append(applied, last)
+    r = np.array([record.setpoint.get(s, np.nan) for s in stamps])
+    if np.any(np.isnan(r)):
+        missing = int(np.sum(np.isnan(r)))
+        raise RuntimeError(f"bringup: {missing} samples without a recorded set point")
+    t = np.array([stamp_seconds(s - stamps[0]) for s in stamps])
+    y = x @ scenario.plant.C[0]
+    status = record.plant_status
+
+    def number(key: str) -> float:
+        try:
+            return float(status.get(key, "nan"))
+        except ValueError:
+            return float("nan")
+
+    loop = {
+        "steps": number("steps"),
+        "missed": number("missed_periods"),
+        "latency_p50_s": number("latency_p50_s"),
+        "latency_p99_s": number("latency_p99_s"),
+        "latency_max_s": number("latency_max_s"),
+        "command_timeouts": number("command_timeouts"),
+    }
+    return BringupResult(t, x, y, r, u, loop, exit_codes)
+
+
+def run_closed_loop(
+    scenario_name: str,
+    controller: str,
+    timing: str = "lockstep",
+    duration: float | None = None,
+    timeout: float | None = None,
+    log_dir: Path | None = None,
+) -> BringupResult:
+    """Run the four nodes as four processes and return what the monitor recorded.
+
+    Raises
+    ------
+    ConfigurationError
+        For an unknown scenario or controller (checked before anything starts).
+    RuntimeError
+        If a node exits early or the run does not complete within ``timeout``.
+    """
+    import rclpy
+
+    scenario = load_scenario(scenario_name)
+    scenario.controller_spec(controller)
+    if timing not in TIMINGS:
+        raise ConfigurationError(f"mode: unknown {timing!r} (known: {', '.join(TIMINGS)})")
+    duration = scenario.horizon if duration is None else float(duration)
+    if not duration > 0:
+        raise ConfigurationError(f"duration: must be positive, got {duration}")
+    timeout = timeout if timeout is not None else 120.0 + 20.0 * duration
+    record = LoopRecord()
+    with tempfile.TemporaryDirectory(prefix="egeso_bringup_") as tmp:
+        folder = Path(tmp)
+        logs = log_dir or folder
+        logs.mkdir(parents=True, exist_ok=True)
+        overlay = _overlay(folder, str(find_scenario(scenario_name)), controller, timing, duration)
+        base = ros_parameter_file(scenario)
+        files = [str(base)] if base else []
+        context = rclpy.Context()
+        rclpy.init(context=context, args=[])
+        from .nodes.executor import LoopExecutor
+
+        monitor = None
+        procs: dict[str, subprocess.Popen[bytes]] = {}
+        try:
+            monitor = _monitor(record, timing, context)
+            for name in NODES:
+                args = [sys.executable, "-m", f"egeso_smc_ros.nodes.{name}", "--ros-args"]
+                for f in [*files, str(overlay)]:
+                    args += ["--params-file", f]
+                with open(logs / f"{name}.log", "wb") as log:
+                    procs[name] = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT)
+            executor = LoopExecutor(monitor, wake_period=0.05)
+            deadline = time.monotonic() + timeout
+            _spin_until(executor, monitor, record, procs, deadline, logs)
+        finally:
+            exit_codes = _stop(procs)
+            if monitor is not None:
+                monitor.destroy_node()
+            rclpy.try_shutdown(context=context)
+    return _assemble(record, scenario, exit_codes)
+
+
+def _spin_until(executor, monitor, record, procs, deadline, logs) -> None:
+    """Spin the monitor until the simulator says the run is complete."""
+    from rclpy.executors import ExternalShutdownException
+
+    while not record.finished:
+        try:
+            executor.spin_once()
+        except ExternalShutdownException:
+            raise RuntimeError("bringup: interrupted") from None
+        for name, proc in procs.items():
+            code = proc.poll()
+            if code is not None:
+                tail = (logs / f"{name}.log").read_text(errors="replace").strip().splitlines()[-3:]
+                raise RuntimeError(f"bringup: {name} exited early with status {code}: {' | '.join(tail)}")
+        if time.monotonic() > deadline:
+            raise RuntimeError("bringup: the run did not complete in time (see the node logs)")
+
+
+def _stop(procs: dict[str, subprocess.Popen[bytes]], grace: float = 2.0) -> dict[str, int | None]:
+    """SIGINT every node, wait up to ``grace`` s, then SIGKILL what is left."""
+    for proc in procs.values():
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+    end = time.monotonic() + grace
+    codes: dict[str, int | None] = {}
+    for name, proc in procs.items():
+        try:
+            codes[name] = proc.wait(timeout=max(0.0, end - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+            codes[name] = None  # did not stop within the grace period
+    return codes
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="bringup", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--scenario", default="slfm")
+    parser.add_argument("--controller", default="proposed")
+    parser.add_argument("--mode", choices=TIMINGS, default="lockstep")
+    parser.add_argument("--duration", type=float, help="run length [s] (default: the scenario horizon)")
+    parser.add_argument("--json", type=Path, help="write indices and loop figures to this file")
+    parser.add_argument("--logs", type=Path, help="keep the node logs in this folder")
+    args = parser.parse_args(argv)
+    os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    try:
+        started = time.monotonic()
+        result = run_closed_loop(args.scenario, args.controller, args.mode, args.duration, log_dir=args.logs)
+        wall = time.monotonic() - started
+        scenario = load_scenario(args.scenario)
+    except (ConfigurationError, DesignError, RuntimeError) as exc:
+        print(f"bringup: {exc}", file=sys.stderr)
+        return 2
+    indices = result.indices(scenario.transient_end)
+    loop = {**result.loop, "wall_time_s": wall}
+    print(
+        f"{scenario.name} / {scenario.label(args.controller)} over ROS ({args.mode}), "
+        f"{result.t[-1]:.3f} s, {len(result.t)} samples"
+    )
+    for key in ("IAE", "ISE", "ITAE", "ITSE", "control_ITAE"):
+        print(f"  {key:<13} {indices[key]:.6g}")
+    print(f"  overshoot     {indices['overshoot_percent']:.3f} %")
+    print(f"  settling time {indices['settling_time_s']:.3f} s (2 %)")
+    if "peak_abs_x2" in indices:
+        print(
+            f"  peak |x2|     {indices['peak_abs_x2']:.5g}"
+            + (" rad (alpha)" if scenario.name == "slfm" else "")
+        )
+    print(
+        f"loop: {loop['steps']:.0f} steps, {loop['missed']:.0f} missed periods, latency p50 "
+        f"{loop['latency_p50_s'] * 1e3:.3f} ms, p99 {loop['latency_p99_s'] * 1e3:.3f} ms; "
+        f"{loop['steps'] / wall:.0f} steps/s of wall time"
+    )
+    unclean = [n for n, c in result.exit_codes.items() if c not in (0, -signal.SIGINT)]
+    if unclean:
+        print(f"bringup: nodes that did not stop cleanly: {unclean} ({result.exit_codes})", file=sys.stderr)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({"indices": indices, "loop": loop}, indent=2))
+    return 0 if not unclean else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
