@@ -123,7 +123,9 @@ def _monitor(record: LoopRecord, timing: str, context: object):
     return node
 
 
-def _assemble(record: LoopRecord, scenario: Scenario, exit_codes: dict[str, int | None]) -> BringupResult:
+def _assemble(
+    record: LoopRecord, scenario: Scenario, exit_codes: dict[str, int | None], timing: str
+) -> BringupResult:
     """Sample arrays from the recorded messages; u_k is the voltage applied over [t_k, t_k+1)."""
     stamps = sorted(record.truth)
     if len(stamps) < 2:
@@ -134,7 +136,18 @@ def _assemble(record: LoopRecord, scenario: Scenario, exit_codes: dict[str, int 
     applied = truth[1:, n + 2]  # u_prev of sample k+1 = u applied over [t_k, t_k+1)
     last = record.command.get(stamps[-1], applied[-1])
     u = np.append(applied, last)
-    r = np.array([record.setpoint.get(s, np.nan) for s in stamps])
+    if timing == "lockstep":
+        r = np.array([record.setpoint.get(s, np.nan) for s in stamps])
+    else:
+        # Real time: the controller holds the latest set point, so do the same here.
+        sp_stamps = np.array(sorted(record.setpoint), dtype=np.int64)
+        sp_values = np.array([record.setpoint[s] for s in sp_stamps])
+        idx = np.searchsorted(sp_stamps, np.array(stamps, dtype=np.int64), side="right") - 1
+        r = (
+            np.where(idx >= 0, sp_values[np.maximum(idx, 0)], np.nan)
+            if len(sp_stamps)
+            else np.full(len(stamps), np.nan)
+        )
     if np.any(np.isnan(r)):
         missing = int(np.sum(np.isnan(r)))
         raise RuntimeError(f"bringup: {missing} samples without a recorded set point")
@@ -216,7 +229,7 @@ def run_closed_loop(
             if monitor is not None:
                 monitor.destroy_node()
             rclpy.try_shutdown(context=context)
-    return _assemble(record, scenario, exit_codes)
+    return _assemble(record, scenario, exit_codes, timing)
 
 
 def _spin_until(executor, monitor, record, procs, deadline, logs) -> None:

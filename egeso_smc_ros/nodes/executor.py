@@ -12,6 +12,7 @@ handlers (waitables); entities must all exist before :meth:`spin`.
 from __future__ import annotations
 
 from rclpy._rclpy_pybind11 import WaitSet
+from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerGuardCondition
 
@@ -75,6 +76,14 @@ class LoopExecutor:
         wait_set.wait(self.wake_ns)
         if not self.context.ok():
             return
+        try:
+            self._dispatch(wait_set)
+        except (RuntimeError, InvalidHandle):
+            if self.context.ok():
+                raise
+            # A signal shut the context down between wait and take: nothing left to do.
+
+    def _dispatch(self, wait_set: WaitSet) -> None:
         for ptr in wait_set.get_ready_entities("timer"):
             timer = self.timer_of[ptr]
             timer.handle.call_timer()

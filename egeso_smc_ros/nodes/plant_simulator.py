@@ -290,20 +290,21 @@ class PlantSimulator(Node):
     def realtime_tick(self) -> None:
         now = time.perf_counter()
         if not self.started:
+            if self.wait_for_peers and not self.peers_ready():
+                return
             self.started = True
+            self.get_logger().info("peers found, starting the run")
             self.start_ns = self.get_clock().now().nanoseconds
-            self._next_tick = now
+            self._next_tick = now + self.dt
             self.publish_sample()
-            self._next_tick += self.dt
             return
-        if self.finished:
-            return
-        # Periods that went by without a tick are missed, not made up (the physics does advance).
-        late = int((now - self._next_tick) / self.dt)
-        if late > 0:
-            self.missed += late
-            self._next_tick += late * self.dt
-        self._next_tick += self.dt
+        if self.finished or now < self._next_tick - 0.5 * self.dt:
+            return  # done, or an early wake-up
+        # The physics never waits: periods without a tick are integrated all the same (with the
+        # held command) and counted as missed.
+        periods = 1 + max(0, int((now - self._next_tick) / self.dt))
+        self.missed += periods - 1
+        self._next_tick += periods * self.dt
         if self.command_for_sample is not None and now - self.last_command_wall <= self.command_timeout:
             u = self.command_for_sample
         else:
@@ -314,12 +315,14 @@ class PlantSimulator(Node):
                 self.timeouts += 1
             u = 0.0
             self.command_for_sample = None
-        if self.end_reached():
-            self.finish()
-            return
-        self.advance(u)
-        if not self.finished:
-            self.publish_sample()
+        for _ in range(periods):
+            if self.end_reached():
+                self.finish()
+                return
+            self.advance(u)
+            if self.finished:
+                return
+        self.publish_sample()
 
     # ------------------------------------------------------------ diagnostics
     def publish_diagnostics(self) -> None:
