@@ -118,7 +118,8 @@ def _monitor(record: LoopRecord, timing: str, context: object):
 
     node.create_subscription(JointState, "ground_truth", on_truth, qos)
     node.create_subscription(JointState, "setpoint", on_setpoint, qos)
-    node.create_subscription(JointState, "command", on_command, qos)
+    if timing == LOCKSTEP:  # in real time u comes from ground_truth's u_prev (one delivery fewer)
+        node.create_subscription(JointState, "command", on_command, qos)
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, DIAGNOSTICS_QOS)
     return node
 

@@ -2,6 +2,8 @@
 #   ros2 run egeso_smc_ros plant_simulator --ros-args --params-file config/ros/example2.yaml
 # Plant, set-up and controller designs come from config/scenarios/example2.yaml (the one source of
 # truth); this file only picks the scenario and controller and sets timing and node options.
+# plant_simulator's `duration` (run length [s], 0 = until stopped, the default) is not set here,
+# so that `-p duration:=14.0` or the launch argument of the same name takes effect.
 /**:
   ros__parameters:
     scenario: example2
@@ -10,7 +12,6 @@
     rate_hz: 1000.0
 plant_simulator:
   ros__parameters:
-    duration: 0.0               # [s]; 0 = until stopped (the bringup passes the scenario horizon)
     command_timeout: 0.05       # [s] real time: hold 0 V after this long without a command
     lockstep_timeout: 1.0       # [s] lockstep: warn and re-send a sample after this long
     plant_substeps: 1

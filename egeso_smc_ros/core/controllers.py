@@ -211,7 +211,7 @@ class EGESOBC(Controller):
         self._law = AffineLaw(
             self.Kx, -compensator.quotient, -compensator.H[0], self.Kr, reading=self.reading
         )
-        self._zoh: tuple[float, np.ndarray, np.ndarray] | None = None
+        self._zoh: dict[float, tuple[np.ndarray, np.ndarray]] = {}
 
     @property
     def state_dim(self) -> int:
@@ -228,9 +228,11 @@ class EGESOBC(Controller):
     def step(self, state: np.ndarray, est: Estimate, dt: float) -> np.ndarray:
         if not self.compensator.order:
             return state
-        if self._zoh is None or self._zoh[0] != dt:
-            self._zoh = (dt, *compensator_zoh(self.compensator, dt))
-        _, Phi, Gd = self._zoh
+        if dt not in self._zoh:
+            if len(self._zoh) > 64:  # irregular sample gaps: keep the cache bounded
+                self._zoh.clear()
+            self._zoh[dt] = compensator_zoh(self.compensator, dt)
+        Phi, Gd = self._zoh[dt]
         return Phi @ state + Gd * float(est.d_hat[0])
 
 

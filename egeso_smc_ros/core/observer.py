@@ -119,7 +119,7 @@ class ExtendedStateObserver:
                 f"observer.measurement_hold: unknown {measurement_hold!r} (known: zoh, foh)"
             )
         self.measurement_hold = measurement_hold
-        self._discrete: tuple[float, np.ndarray, np.ndarray] | None = None
+        self._discrete: dict[float, tuple[np.ndarray, np.ndarray]] = {}
 
     @property
     def n(self) -> int:
@@ -164,8 +164,9 @@ class ExtendedStateObserver:
         Returns (Phi, Gamma): x_g[k+1] = Phi x_g[k] + Gamma [u_k, y_k, (y_k+1 - y_k) / dt]; the
         last column is zero for ZOH.
         """
-        if self._discrete is not None and self._discrete[0] == dt:
-            return self._discrete[1], self._discrete[2]
+        cached = self._discrete.get(dt)
+        if cached is not None:
+            return cached
         ng = self.n
         # Augmented state [x_g, u, y, y'] with u' = 0, y' = slope, slope' = 0.
         M = np.zeros((ng + 3, ng + 3))
@@ -176,7 +177,9 @@ class ExtendedStateObserver:
             M[ng + 1, ng + 2] = 1.0
         E = scipy.linalg.expm(M * dt)
         Phi, Gamma = E[:ng, :ng], E[:ng, ng:]
-        self._discrete = (dt, Phi, Gamma)
+        if len(self._discrete) > 64:  # irregular sample gaps (real time): keep the cache bounded
+            self._discrete.clear()
+        self._discrete[dt] = (Phi, Gamma)
         return Phi, Gamma
 
     def step(self, z: np.ndarray, u: float, y: float, dt: float, y_next: float | None = None) -> np.ndarray:

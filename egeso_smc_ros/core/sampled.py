@@ -95,12 +95,17 @@ class SampledObserver:
     def started(self) -> bool:
         return self.z is not None
 
-    def update(self, y: float, u_prev: float) -> Estimate:
-        """Estimate at this sample from y_k and u_(k-1) (ignored at the first sample)."""
+    def update(self, y: float, u_prev: float, elapsed: float | None = None) -> Estimate:
+        """Estimate at this sample from y_k and u_(k-1) (ignored at the first sample).
+
+        ``elapsed`` is the time since the previous sample when it is not the nominal period
+        (a late or missed sample in real time); the step is exact for it too.
+        """
         if self.z is None:
             self.z = self.observer.initial_state(self.x_hat0, y)
         else:
-            self.z = self.observer.step(self.z, u_prev, self._y_prev, self.dt, y_next=y)
+            dt = self.dt if elapsed is None else elapsed
+            self.z = self.observer.step(self.z, u_prev, self._y_prev, dt, y_next=y)
         self._y_prev = y
         return self.observer.estimate(self.z, y)
 
@@ -112,14 +117,21 @@ class SampledController:
         self.controller = controller
         self.dt = dt
         self.state: np.ndarray | None = None
+        self._held: Estimate | None = None
 
-    def update(self, t: float, est: Estimate, r: float) -> ControlOutput:
-        """u_k for the estimate and set point at t_k; the first call starts the controller."""
+    def update(self, t: float, est: Estimate, r: float, elapsed: float | None = None) -> ControlOutput:
+        """u_k for the estimate and set point at t_k; the first call starts the controller.
+
+        The controller's own state is carried from the previous sample over ``elapsed`` (default:
+        the nominal period) with the previous estimate held, then the law is evaluated.
+        """
         if self.state is None:
             self.state = self.controller.reset(t, est, r)
-        out = self.controller.output(t, self.state, est, r)
-        self.state = self.controller.step(self.state, est, self.dt)
-        return out
+        else:
+            assert self._held is not None
+            self.state = self.controller.step(self.state, self._held, self.dt if elapsed is None else elapsed)
+        self._held = est
+        return self.controller.output(t, self.state, est, r)
 
     def replace(self, controller: Controller) -> None:
         """Swap in a re-tuned controller mid-run, keeping the run's start (t0, sigma(0))."""

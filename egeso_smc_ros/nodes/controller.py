@@ -25,7 +25,7 @@ from sensor_msgs.msg import JointState
 
 from ..core.errors import ConfigurationError, DesignError
 from ..core.observer import Estimate
-from ..core.sampled import SampledController, stamp_seconds
+from ..core.sampled import SampledController, period_ns, stamp_seconds
 from ..core.scenario import build_controller
 from .common import (
     DIAGNOSTICS_QOS,
@@ -80,6 +80,7 @@ class ControllerNode(Node):
         self.gains = self.declare_gains()
         observer, controller, _ = build_controller(plant, self.scenario.saturation, self.spec)
         self.sampled = SampledController(controller, self.dt)
+        self.dt_ns = period_ns(self.dt)
         self.estimate_names = estimate_names(plant.state_names, observer.k_d)
         self.n = plant.n
         reliable = self.timing == LOCKSTEP
@@ -201,7 +202,12 @@ class ControllerNode(Node):
     def answer(self, ns: int, est: Estimate, r: float) -> None:
         start = time.perf_counter()
         t = stamp_seconds(ns)
-        out = self.sampled.update(t, est, r)
+        gap = (
+            None
+            if self.last_ns is None or ns - self.last_ns == self.dt_ns
+            else stamp_seconds(ns - self.last_ns)
+        )
+        out = self.sampled.update(t, est, r, elapsed=gap)
         u = out.u
         if not np.isfinite(u):
             self.fault("control law gave a non-finite voltage: sending 0 V")
@@ -209,11 +215,9 @@ class ControllerNode(Node):
         command = joint_state(ns, (self.input_joint,), effort=(u,))
         self.pub_command.publish(command)
         self.compute.add(time.perf_counter() - start)
-        self.pub_state.publish(
-            joint_state(
-                ns, STATE_NAMES, (u, out.u_unsaturated, out.sigma, out.sigma_star, float(out.saturated))
-            )
-        )
+        if self.pub_state.get_subscription_count():
+            state = (u, out.u_unsaturated, out.sigma, out.sigma_star, float(out.saturated))
+            self.pub_state.publish(joint_state(ns, STATE_NAMES, state))
         self.last_ns, self.last_command = ns, command
         # Drop set points of samples that are now in the past.
         for old in [k for k in self.setpoints if k <= ns]:

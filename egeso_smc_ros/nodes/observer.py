@@ -15,7 +15,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from ..core.sampled import SampledObserver
+from ..core.sampled import SampledObserver, period_ns, stamp_seconds
 from .common import (
     DIAGNOSTICS_QOS,
     LOCKSTEP,
@@ -62,6 +62,7 @@ class ObserverNode(Node):
             "|y - C x-hat| above this is reported as unhealthy on /diagnostics (0 = off)",
         )
         self.observer = SampledObserver(loop.observer, loop.x_hat0, self.dt)
+        self.dt_ns = period_ns(self.dt)
         self.names = estimate_names(plant.state_names, loop.observer.k_d)
         reliable = self.timing == LOCKSTEP
         qos = loop_qos(reliable, depth=100 if reliable else 5)
@@ -94,7 +95,12 @@ class ObserverNode(Node):
                 self.pub_estimate.publish(self.last_msg)  # a re-sent sample: answer it again
             return
         start = time.perf_counter()
-        est = self.observer.update(y, u_prev)
+        gap = (
+            None
+            if self.last_ns is None or ns - self.last_ns == self.dt_ns
+            else stamp_seconds(ns - self.last_ns)
+        )
+        est = self.observer.update(y, u_prev, elapsed=gap)
         if not (np.all(np.isfinite(est.x_hat)) and np.all(np.isfinite(est.d_hat))):
             self.log.warn("diverged", "observer state is non-finite: not publishing")
             return

@@ -64,7 +64,7 @@ class PlantSimulator(Node):
         self.duration = declare_float(
             self,
             "duration",
-            self.scenario.horizon,
+            0.0,
             0.0,
             1e7,
             "run length [s] (0 = until stopped)",
@@ -154,26 +154,26 @@ class PlantSimulator(Node):
         return self.start_ns + self.k * self.dt_ns
 
     def publish_sample(self) -> None:
-        """Clock, true state and the sensor view of sample k."""
+        """The sensor view, clock and true state of sample k (the sensor view first: it is on
+        the loop's critical path). Topics nobody listens to are not published (each costs CPU)."""
         ns = self.sample_stamp_ns()
         self.sample_ns = ns
-        if self.pub_clock is not None:
-            self.pub_clock.publish(ClockMsg(clock=ns_stamp(ns)))
         x = self.sim.x
-        names = self.scenario.plant.state_names
-        if self.is_slfm:
-            self.pub_joint_states.publish(joint_state(ns, SLFM_JOINTS, x[:2], x[2:4]))
-        else:
-            self.pub_joint_states.publish(joint_state(ns, names, x))
-        self.pub_truth.publish(
-            joint_state(
-                ns, (*names, "d", "w", "u_prev"), (*x, self.sim.disturbance(self.w), self.w, self.u_applied)
-            )
-        )
         self.sample_wall = time.perf_counter()
         self.pub_measurement.publish(
             joint_state(ns, (self.output_joint,), (self.sim.output(),), effort=(self.u_applied,))
         )
+        if self.pub_clock is not None:
+            self.pub_clock.publish(ClockMsg(clock=ns_stamp(ns)))
+        names = self.scenario.plant.state_names
+        if self.pub_truth.get_subscription_count():
+            truth = (*x, self.sim.disturbance(self.w), self.w, self.u_applied)
+            self.pub_truth.publish(joint_state(ns, (*names, "d", "w", "u_prev"), truth))
+        if self.pub_joint_states.get_subscription_count():
+            if self.is_slfm:
+                self.pub_joint_states.publish(joint_state(ns, SLFM_JOINTS, x[:2], x[2:4]))
+            else:
+                self.pub_joint_states.publish(joint_state(ns, names, x))
 
     def advance(self, u: float) -> None:
         """Apply u (saturated, finite) over one period and move to the next sample."""

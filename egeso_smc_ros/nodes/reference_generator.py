@@ -28,6 +28,7 @@ from .common import (
     DIAGNOSTICS_QOS,
     LOCKSTEP,
     OK,
+    declare_float,
     declare_loop_parameters,
     declare_string,
     diagnostic_array,
@@ -81,8 +82,19 @@ class ReferenceGenerator(Node):
         if self.timing == LOCKSTEP:
             self.create_subscription(ClockMsg, "/clock", self.on_clock, CLOCK_QOS)
         else:
+            # Set points and disturbances change slowly next to a 1 kHz loop, and every message
+            # costs the loop CPU: real time publishes them at their own rate (held in between).
+            rate = declare_float(
+                self,
+                "realtime_rate_hz",
+                100.0,
+                0.1,
+                20000.0,
+                "real time: publish rate of r and w [Hz]",
+                read_only=True,
+            )
             self.start = time.monotonic()
-            self.create_timer(self.dt, self.on_timer, clock=steady)
+            self.create_timer(1.0 / rate, self.on_timer, clock=steady)
         self.create_timer(1.0, self.publish_diagnostics, clock=steady)
 
     def publish(self, ns: int, t: float) -> None:

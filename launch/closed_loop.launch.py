@@ -1,0 +1,64 @@
+"""The closed loop of egeso_smc_ros: plant simulator, observer, controller, reference generator.
+
+    ros2 launch egeso_smc_ros closed_loop.launch.py scenario:=slfm controller:=proposed \\
+        timing:=lockstep duration:=14.0 namespace:=arm1
+
+Same nodes and the same parameter file (config/ros/<scenario>.yaml) as
+`python -m egeso_smc_ros.bringup`; the launch arguments override its shared entries.
+"""
+
+from launch.actions import DeclareLaunchArgument
+from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
+from launch_ros.actions import Node
+from launch_ros.parameter_descriptions import ParameterValue
+from launch_ros.substitutions import FindPackageShare
+
+from launch import LaunchDescription
+
+NODES = ("plant_simulator", "observer", "controller", "reference_generator")
+
+
+def generate_launch_description() -> LaunchDescription:
+    scenario = LaunchConfiguration("scenario")
+    params_file = PathJoinSubstitution(
+        [FindPackageShare("egeso_smc_ros"), "config", "ros", [scenario, ".yaml"]]
+    )
+    shared = {
+        "scenario": scenario,
+        "controller": LaunchConfiguration("controller"),
+        "timing": LaunchConfiguration("timing"),
+    }
+    nodes = []
+    for name in NODES:
+        parameters = [params_file, shared]
+        if name == "plant_simulator":
+            parameters.append({"duration": ParameterValue(LaunchConfiguration("duration"), value_type=float)})
+        nodes.append(
+            Node(
+                package="egeso_smc_ros",
+                executable=name,
+                name=name,
+                namespace=LaunchConfiguration("namespace"),
+                parameters=parameters,
+                output="screen",
+                emulate_tty=True,
+            )
+        )
+    return LaunchDescription(
+        [
+            DeclareLaunchArgument(
+                "scenario",
+                default_value="slfm",
+                description="slfm, example1 or example2 (config/ros/<scenario>.yaml)",
+            ),
+            DeclareLaunchArgument(
+                "controller", default_value="proposed", description="proposed, gesobc, egesobc or lesosmc"
+            ),
+            DeclareLaunchArgument("timing", default_value="lockstep", description="lockstep or realtime"),
+            DeclareLaunchArgument(
+                "duration", default_value="0.0", description="run length [s]; 0 runs until stopped"
+            ),
+            DeclareLaunchArgument("namespace", default_value="", description="namespace of the four nodes"),
+            *nodes,
+        ]
+    )
