@@ -44,6 +44,10 @@ class LoopRecord:
     command: dict[int, float] = field(default_factory=dict)
     plant_status: dict[str, str] = field(default_factory=dict)
     finished: bool = False
+    first_wall: float | None = None  # monotonic time of the first and last sample received
+    last_wall: float | None = None
+    run_wall: float = float("nan")
+    cpu_percent: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass
@@ -103,6 +107,9 @@ def _monitor(record: LoopRecord, timing: str, context: object):
 
     def on_truth(msg: JointState) -> None:
         record.truth[stamp_ns(msg.header.stamp)] = np.array(msg.position, dtype=float)
+        record.last_wall = time.monotonic()
+        if record.first_wall is None:
+            record.first_wall = record.last_wall
 
     def on_setpoint(msg: JointState) -> None:
         record.setpoint[stamp_ns(msg.header.stamp)] = float(msg.position[0])
@@ -169,6 +176,9 @@ def _assemble(
         "latency_p99_s": number("latency_p99_s"),
         "latency_max_s": number("latency_max_s"),
         "command_timeouts": number("command_timeouts"),
+        "run_wall_s": record.run_wall,
+        "steps_per_s": number("steps") / record.run_wall if record.run_wall > 0 else float("nan"),
+        **{f"cpu_percent_{name}": value for name, value in record.cpu_percent.items()},
     }
     return BringupResult(t, x, y, r, u, loop, exit_codes)
 
@@ -234,10 +244,14 @@ def run_closed_loop(
 
 
 def _spin_until(executor, monitor, record, procs, deadline, logs) -> None:
-    """Spin the monitor until the simulator says the run is complete."""
+    """Spin the monitor until the simulator says the run is complete; CPU use of each node
+    between the first sample and the end goes into ``record.cpu_percent``."""
     from rclpy.executors import ExternalShutdownException
 
+    cpu_start: dict[str, float] = {}
     while not record.finished:
+        if not cpu_start and record.first_wall is not None:
+            cpu_start = {name: cpu_seconds(p.pid) for name, p in procs.items()}
         try:
             executor.spin_once()
         except ExternalShutdownException:
@@ -249,6 +263,21 @@ def _spin_until(executor, monitor, record, procs, deadline, logs) -> None:
                 raise RuntimeError(f"bringup: {name} exited early with status {code}: {' | '.join(tail)}")
         if time.monotonic() > deadline:
             raise RuntimeError("bringup: the run did not complete in time (see the node logs)")
+    span = (record.last_wall or 0.0) - (record.first_wall or 0.0)
+    if cpu_start and span > 0:
+        record.cpu_percent = {
+            name: 100.0 * (cpu_seconds(p.pid) - cpu_start[name]) / span for name, p in procs.items()
+        }
+    record.run_wall = span
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a live process (Linux /proc), nan where unavailable."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return float("nan")
 
 
 def _stop(procs: dict[str, subprocess.Popen[bytes]], grace: float = 2.0) -> dict[str, int | None]:
@@ -304,8 +333,11 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"loop: {loop['steps']:.0f} steps, {loop['missed']:.0f} missed periods, latency p50 "
         f"{loop['latency_p50_s'] * 1e3:.3f} ms, p99 {loop['latency_p99_s'] * 1e3:.3f} ms; "
-        f"{loop['steps'] / wall:.0f} steps/s of wall time"
+        f"{loop['steps_per_s']:.0f} steps/s while running"
     )
+    cpu = {k.removeprefix("cpu_percent_"): v for k, v in loop.items() if k.startswith("cpu_percent_")}
+    if cpu:
+        print("cpu: " + ", ".join(f"{name} {value:.0f} %" for name, value in cpu.items()))
     unclean = [n for n, c in result.exit_codes.items() if c not in (0, -signal.SIGINT)]
     if unclean:
         print(f"bringup: nodes that did not stop cleanly: {unclean} ({result.exit_codes})", file=sys.stderr)
