@@ -45,7 +45,8 @@ def main() -> int:
         print(
             f"\nlockstep, {args.lockstep_duration:g} s of sim time: {lock.loop['steps']:.0f} steps in "
             f"{lock.loop['run_wall_s']:.2f} s -> {rate:.0f} steps/s "
-            f"({rate / 1000.0:.2f}x real time at 1 kHz; target >= 2000: {'met' if rate >= 2000 else 'NOT met'})"
+            f"({rate / 1000.0:.2f}x real time at 1 kHz; "
+            f"target >= 2000: {'met' if rate >= 2000 else 'NOT met'})"
         )
         print("  cpu: " + _cpu(lock.loop))
         failed |= rate < 2000
