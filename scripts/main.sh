@@ -1,12 +1,15 @@
 #!/usr/bin/env bash
-# Set everything up (venv with the ROS 2 Jazzy wheels) and run the main job.
-# Extra arguments go to the main job.
+# Set everything up (venv with the ROS 2 Jazzy wheels) and run the main job: the SLFM closed
+# loop over ROS topics on the built-in simulator (four node processes, lockstep), printing the
+# paper's indices and the loop figures. Extra arguments go to the bringup, e.g. --mode realtime.
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 bash "$root/scripts/setup_venv.sh"
 . "$root/scripts/env.sh"
 cd "$root"
-for target in table1 table2 slfm; do
-  python -m egeso_smc_ros.reproduce "$target" --json "out/$target.json" --plots "out/figures" "$@"
-  echo
-done
+# A DDS domain of its own unless the caller chose one, so that other ROS graphs never interfere.
+if [ -z "${ROS_DOMAIN_ID:-}" ]; then
+  export ROS_DOMAIN_ID=$(python -c 'import random; print(random.randint(1, 100))')
+fi
+export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
+python -m egeso_smc_ros.bringup --scenario slfm --controller proposed --json out/bringup_slfm_proposed.json "$@"
