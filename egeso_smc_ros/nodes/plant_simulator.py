@@ -140,6 +140,7 @@ class PlantSimulator(Node):
         self.latency = RollingStats(200_000)
         self.faults: list[str] = []
         self._next_tick = 0.0
+        self._rate_mark = (time.monotonic(), 0)
         steady = steady_clock()
         self.create_timer(1.0, self.publish_diagnostics, clock=steady)
         if self.timing == LOCKSTEP:
@@ -335,8 +336,12 @@ class PlantSimulator(Node):
                 "command timeout: holding 0 V" if holding_zero else "finished" if self.finished else "running"
             )
         )
+        now = time.monotonic()
+        rate = (self.steps - self._rate_mark[1]) / max(now - self._rate_mark[0], 1e-9)
+        self._rate_mark = (now, self.steps)
         values = {
             "timing": self.timing,
+            "rate_hz": rate,
             "steps": self.steps,
             "sim_time_s": self.k * self.dt,
             "missed_periods": self.missed,
