@@ -226,6 +226,31 @@ class RollingStats:
         return float(np.percentile(self.values, q)) if self.values else float("nan")
 
 
+class SampleStats:
+    """Samples a node handled, their rate since the last report and the compute time each took."""
+
+    def __init__(self) -> None:
+        self.count = 0
+        self.compute = RollingStats(5000)
+        self._mark = (time.monotonic(), 0)
+
+    def add(self, compute_s: float) -> None:
+        self.count += 1
+        self.compute.add(compute_s)
+
+    def report(self) -> dict[str, float]:
+        """samples, rate_hz (since the previous report), compute_p50_s, compute_p99_s."""
+        now = time.monotonic()
+        rate = (self.count - self._mark[1]) / max(now - self._mark[0], 1e-9)
+        self._mark = (now, self.count)
+        return {
+            "samples": self.count,
+            "rate_hz": rate,
+            "compute_p50_s": self.compute.percentile(50),
+            "compute_p99_s": self.compute.percentile(99),
+        }
+
+
 def diagnostic_stamp(node: Node, timing: str, last_sample_ns: int | None) -> Time:
     """Stamp for /diagnostics: the latest sample's (sim) time in lockstep, else the node clock."""
     if timing == LOCKSTEP and last_sample_ns is not None:

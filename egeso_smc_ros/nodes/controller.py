@@ -33,7 +33,7 @@ from .common import (
     LOCKSTEP,
     OK,
     WARN,
-    RollingStats,
+    SampleStats,
     ThrottledLog,
     check_float,
     declare_loop_parameters,
@@ -97,12 +97,10 @@ class ControllerNode(Node):
         self.pending: dict[int, Estimate] = {}
         self.last_ns: int | None = None
         self.last_command: JointState | None = None
-        self.samples = 0
         self.saturated = False
         self.sigma = float("nan")
         self.faults: list[str] = []
-        self.compute = RollingStats(5000)
-        self._rate_window: list[float] = []
+        self.stats = SampleStats()
         self.create_timer(1.0, self.publish_diagnostics, clock=steady_clock())
         self.get_logger().info(f"{self.key} ({controller.name}) at {1.0 / self.dt:.0f} Hz, {self.timing}")
 
@@ -214,7 +212,7 @@ class ControllerNode(Node):
             u = 0.0
         command = joint_state(ns, (self.input_joint,), effort=(u,))
         self.pub_command.publish(command)
-        self.compute.add(time.perf_counter() - start)
+        self.stats.add(time.perf_counter() - start)
         if self.pub_state.get_subscription_count():
             state = (u, out.u_unsaturated, out.sigma, out.sigma_star, float(out.saturated))
             self.pub_state.publish(joint_state(ns, STATE_NAMES, state))
@@ -223,8 +221,6 @@ class ControllerNode(Node):
         for old in [k for k in self.setpoints if k <= ns]:
             del self.setpoints[old]
         self.saturated, self.sigma = out.saturated, out.sigma
-        self.samples += 1
-        self._rate_window.append(time.monotonic())
 
     def fault(self, message: str) -> None:
         if message not in self.faults:
@@ -232,16 +228,13 @@ class ControllerNode(Node):
             self.get_logger().error(message)
 
     def publish_diagnostics(self) -> None:
-        now = time.monotonic()
-        self._rate_window = [t for t in self._rate_window if now - t <= 1.0]
-        level = ERROR if self.faults else WARN if self.samples == 0 else OK
-        message = "; ".join(self.faults) or ("waiting for estimates" if self.samples == 0 else "controlling")
+        level = ERROR if self.faults else WARN if self.stats.count == 0 else OK
+        message = "; ".join(self.faults) or (
+            "waiting for estimates" if self.stats.count == 0 else "controlling"
+        )
         values = {
             "controller": self.key,
-            "samples": self.samples,
-            "rate_hz": float(len(self._rate_window)),
-            "compute_p50_s": self.compute.percentile(50),
-            "compute_p99_s": self.compute.percentile(99),
+            **self.stats.report(),
             "saturation_active": self.saturated,
             "sigma": self.sigma,
             "dropped_messages": sum(self.log.counts.values()),

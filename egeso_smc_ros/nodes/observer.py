@@ -21,7 +21,7 @@ from .common import (
     LOCKSTEP,
     OK,
     WARN,
-    RollingStats,
+    SampleStats,
     ThrottledLog,
     declare_float,
     declare_loop_parameters,
@@ -72,10 +72,8 @@ class ObserverNode(Node):
         self.log = ThrottledLog(self)
         self.last_ns: int | None = None
         self.last_msg: JointState | None = None
-        self.samples = 0
         self.innovation = 0.0
-        self.compute = RollingStats(5000)
-        self._rate_window: list[float] = []
+        self.stats = SampleStats()
         self.create_timer(1.0, self.publish_diagnostics, clock=steady_clock())
         self.get_logger().info(
             f"{self.key}: k_d = {loop.observer.k_d}, observer poles "
@@ -106,30 +104,23 @@ class ObserverNode(Node):
             return
         out = joint_state(ns, self.names, (*est.x_hat, *est.d_hat, est.d_hat_rate))
         self.pub_estimate.publish(out)
-        self.compute.add(time.perf_counter() - start)
+        self.stats.add(time.perf_counter() - start)
         self.innovation = y - float(self.scenario.plant.C[0] @ est.x_hat)
         self.last_ns, self.last_msg = ns, out
-        self.samples += 1
-        self._rate_window.append(time.monotonic())
 
     def publish_diagnostics(self) -> None:
-        now = time.monotonic()
-        self._rate_window = [t for t in self._rate_window if now - t <= 1.0]
         unhealthy = self.innovation_limit > 0 and abs(self.innovation) > self.innovation_limit
-        level = WARN if unhealthy or self.samples == 0 else OK
+        level = WARN if unhealthy or self.stats.count == 0 else OK
         message = (
             "waiting for measurements"
-            if self.samples == 0
+            if self.stats.count == 0
             else f"innovation {self.innovation:.3g} beyond {self.innovation_limit}"
             if unhealthy
             else "estimating"
         )
         values = {
             "controller": self.key,
-            "samples": self.samples,
-            "rate_hz": float(len(self._rate_window)),
-            "compute_p50_s": self.compute.percentile(50),
-            "compute_p99_s": self.compute.percentile(99),
+            **self.stats.report(),
             "innovation": self.innovation,
             "dropped_messages": sum(self.log.counts.values()),
         }
