@@ -13,7 +13,7 @@ A trajectory that leaves the finite range stops the run; the result records when
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -244,24 +244,8 @@ def simulate(
         nzeta = len(zeta)
         if engine == "affine" or (engine == "auto" and affine_engine_problem(loop) is None):
             traj = simulate_affine(loop, steps, dt, np.concatenate([x, z, zeta]), DIVERGENCE_BOUND)
-            return SimulationResult(
-                t=traj.t,
-                x=traj.x,
-                z=traj.z,
-                y=traj.y,
-                r=traj.r,
-                w=traj.w,
-                d=traj.d,
-                u=traj.u,
-                u_unsaturated=traj.u_unsaturated,
-                sigma=traj.sigma,
-                sigma_star=traj.sigma_star,
-                d_hat_rate=traj.d_hat_rate,
-                mode=mode,
-                controller=controller.name,
-                n=n,
-                diverged_at=traj.diverged_at,
-            )
+            recorded = {f.name: getattr(traj, f.name) for f in fields(traj)}
+            return SimulationResult(**recorded, mode=mode, controller=controller.name, n=n)
 
         def evaluate(t: float, X: np.ndarray) -> tuple[np.ndarray, ControlOutput, Estimate, float]:
             xs, zs, zetas = X[:n], X[n : n + nz], X[n + nz :]
