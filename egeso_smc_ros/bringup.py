@@ -84,10 +84,11 @@ def ros_parameter_file(scenario: Scenario) -> Path | None:
 def _overlay(folder: Path, scenario: str, controller: str, timing: str, duration: float) -> Path:
     """Parameters of this run, given per node name so that they win over the scenario file."""
     shared = f"    scenario: {json.dumps(scenario)}\n    controller: {controller}\n    timing: {timing}\n"
-    text = "".join(f"{node}:\n  ros__parameters:\n{shared}" for node in NODES)
+    # "/**/<node>" matches the node in any namespace (a bare "<node>" only at the root).
+    text = "".join(f"/**/{node}:\n  ros__parameters:\n{shared}" for node in NODES)
     text = text.replace(
-        "plant_simulator:\n  ros__parameters:\n",
-        f"plant_simulator:\n  ros__parameters:\n    duration: {duration}\n    required_recorders: 1\n",
+        "/**/plant_simulator:\n  ros__parameters:\n",
+        f"/**/plant_simulator:\n  ros__parameters:\n    duration: {duration}\n    required_recorders: 1\n",
     )
     path = folder / "run.yaml"
     path.write_text(text)

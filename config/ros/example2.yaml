@@ -10,17 +10,17 @@
     controller: proposed          # gesobc | egesobc | lesosmc | proposed
     timing: lockstep            # lockstep (sim time, deterministic) | realtime
     rate_hz: 1000.0
-plant_simulator:
+/**/plant_simulator:
   ros__parameters:
     command_timeout: 0.05       # [s] real time: hold 0 V after this long without a command
     lockstep_timeout: 1.0       # [s] lockstep: warn and re-send a sample after this long
     plant_substeps: 1
     use_disturbance_topic: true
     wait_for_peers: true
-observer:
+/**/observer:
   ros__parameters:
     innovation_limit: 1.0
-reference_generator:
+/**/reference_generator:
   ros__parameters:
     setpoint_profile: ""        # YAML mapping overrides the scenario's, e.g. "{type: step, time: 1.0, final: 0.5}"
     disturbance_profile: ""

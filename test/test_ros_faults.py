@@ -1,0 +1,666 @@
+"""Fault handling of the ROS loop: four node processes, a probe node in the test process.
+
+Each test starts ``plant_simulator``, ``observer``, ``controller`` and ``reference_generator``
+as separate processes with ``config/ros/slfm.yaml`` plus a small per-node override file, in the
+module's own DDS domain (the ``ros_domain`` fixture), and watches them from an rclpy node of a
+private context spun by a ``SingleThreadedExecutor`` in the test thread.
+
+Tests
+-----
+test_dead_controller_watchdog_and_recovery
+    Real-time timing (``-p timing:=realtime``, 1 kHz, ``command_timeout`` 0.05 s). With the loop
+    running, the controller is killed with SIGKILL. Within ``command_timeout`` plus a margin the
+    plant holds exactly 0 V (``u_prev`` of ``ground_truth`` is 0.0) and its ``/diagnostics``
+    status is WARN "command timeout: holding 0 V" with ``applied_voltage_V`` 0. A new controller
+    process is started; the loop resumes (``u_prev`` non-zero for 200 samples in a row, plant
+    status OK again). The watchdog's reaction time is measured from the sample stamps (the
+    plant stamps real-time samples with its system clock) and printed.
+test_malformed_inputs_dropped_with_throttled_warning
+    Lockstep timing (reliable delivery, so every injected message is counted). The test
+    publishes NaN, inf, wrong-length and wrongly named messages onto ``command``,
+    ``disturbance``, ``setpoint``, ``measurement`` and ``estimate``, in two bursts 3.5 s apart.
+    Each receiving node logs one warning "<topic>: dropped (...)" per burst (throttled, the second
+    one counting the suppressed), the observer's and the controller's ``dropped_messages`` equal
+    what was sent, every ``ground_truth`` sample stays finite, the loop keeps stepping and no
+    node exits or prints a traceback.
+test_controller_parameter_refusal
+    Lockstep loop; parameter services of ``/controller``. ``k_s = -1`` and ``c = [0, 0, 0, 0]``
+    (c Bu = 0) are refused with a reason and leave the values unchanged; a wrong-length ``c``
+    and a string ``k_s`` are refused too; an integer ``alpha = 3`` is accepted (used as 3.0);
+    ``k_s`` and ``alpha`` set together are accepted and read back; an atomic set with one bad
+    value changes nothing. The controller keeps publishing its diagnostics and keeps
+    controlling throughout.
+test_loop_runs_in_a_namespace
+    All four nodes with ``-r __ns:=/arm1``, lockstep, a 1 s run: the nodes live in ``/arm1``,
+    the loop topics are ``/arm1/...`` (none at the root), the test receives every sample of
+    ``/arm1/ground_truth``, the run completes and every node stops cleanly on SIGINT.
+
+Notes
+-----
+The module takes about 30-60 s. Node output goes to ``<tmp_path>/<node>.<start>.log``; the
+override file uses the key ``/**/plant_simulator``, since a bare ``plant_simulator`` section
+(as in config/ros/slfm.yaml) does not apply to a node in a namespace.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from itertools import pairwise
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "config" / "ros" / "slfm.yaml"
+NODES = ("plant_simulator", "observer", "controller", "reference_generator")
+STATE = ("theta", "alpha", "theta_dot", "alpha_dot")
+COMMAND_TIMEOUT = 0.05
+DT = 0.001
+
+rclpy = pytest.importorskip("rclpy")
+
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from rcl_interfaces.srv import GetParameters, SetParameters, SetParametersAtomically  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter, parameter_value_to_python  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+
+from egeso_smc_ros.nodes.common import DIAGNOSTICS_QOS, joint_state, loop_qos, stamp_ns  # noqa: E402
+from egeso_smc_ros.nodes.observer import estimate_names  # noqa: E402
+
+
+# ---------------------------------------------------------------- node processes
+class LoopProcesses:
+    """The node processes of one test; output of each start goes to its own log file."""
+
+    def __init__(self, folder: Path, ros_args: Sequence[str]) -> None:
+        self.folder = folder
+        self.ros_args = list(ros_args)
+        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+        self.every: list[subprocess.Popen[bytes]] = []
+        self.logs: dict[str, list[Path]] = {}
+        self.env = {
+            **os.environ,
+            "ROS_LOG_DIR": str(folder / "ros_log"),
+            "RCUTILS_COLORIZED_OUTPUT": "0",
+            "RCUTILS_LOGGING_BUFFERED_STREAM": "0",
+            "PYTHONUNBUFFERED": "1",
+        }
+
+    def start(self, name: str) -> subprocess.Popen[bytes]:
+        runs = self.logs.setdefault(name, [])
+        log = self.folder / f"{name}.{len(runs)}.log"
+        runs.append(log)
+        cmd = [sys.executable, "-m", f"egeso_smc_ros.nodes.{name}", "--ros-args", *self.ros_args]
+        with open(log, "wb") as out:
+            proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, cwd=ROOT, env=self.env)
+        self.procs[name] = proc
+        self.every.append(proc)
+        return proc
+
+    def start_all(self) -> None:
+        for name in NODES:
+            self.start(name)
+
+    def kill(self, name: str) -> None:
+        """SIGKILL: no shutdown, no goodbye to DDS."""
+        proc = self.procs.pop(name)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+
+    def log(self, name: str) -> str:
+        return "".join(p.read_text(errors="replace") for p in self.logs.get(name, []))
+
+    def tail(self, name: str, lines: int = 15) -> str:
+        return "\n".join(self.log(name).strip().splitlines()[-lines:])
+
+    def check_alive(self) -> None:
+        for name, proc in self.procs.items():
+            code = proc.poll()
+            if code is not None:
+                raise AssertionError(f"{name} exited with status {code}:\n{self.tail(name)}")
+
+    def stop(self, grace: float = 10.0) -> dict[str, int | None]:
+        """SIGINT the running nodes, SIGKILL what is left after ``grace`` s; their exit codes."""
+        for proc in self.every:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        end = time.monotonic() + grace
+        codes: dict[str, int | None] = {}
+        for name, proc in self.procs.items():
+            try:
+                codes[name] = proc.wait(timeout=max(0.1, end - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                codes[name] = None
+        for proc in self.every:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait(timeout=10)
+        return codes
+
+
+# ---------------------------------------------------------------- the probe node
+@dataclass
+class Sample:
+    wall: float  # time.monotonic() on receipt
+    stamp: int  # ns
+    values: dict[str, float]
+
+
+@dataclass
+class Status:
+    wall: float
+    name: str
+    level: int
+    message: str
+    values: dict[str, str]
+
+    def number(self, key: str) -> float:
+        return float(self.values[key])
+
+
+@dataclass
+class Probe:
+    """An rclpy node of its own context recording ground_truth and /diagnostics."""
+
+    ctx: Any
+    node: Any
+    executor: Any
+    truth: list[Sample] = field(default_factory=list)
+    diagnostics: list[Status] = field(default_factory=list)
+
+    def watch_truth(self, topic: str, reliable: bool) -> None:
+        def on_truth(msg: JointState) -> None:
+            values = dict(zip(msg.name, msg.position, strict=False))
+            self.truth.append(Sample(time.monotonic(), stamp_ns(msg.header.stamp), values))
+
+        self.node.create_subscription(JointState, topic, on_truth, loop_qos(reliable, depth=1000))
+
+    def on_diagnostics(self, msg: DiagnosticArray) -> None:
+        now = time.monotonic()
+        for s in msg.status:
+            level = s.level[0] if isinstance(s.level, bytes) else int(s.level)
+            values = {kv.key: kv.value for kv in s.values}
+            self.diagnostics.append(Status(now, s.name, level, s.message, values))
+
+    def statuses(self, node: str, since: float = -math.inf) -> list[Status]:
+        return [s for s in self.diagnostics if s.name == f"egeso_smc_ros: {node}" and s.wall >= since]
+
+    def spin_until(
+        self,
+        done: Callable[[], Any],
+        timeout: float,
+        what: str,
+        procs: LoopProcesses | None = None,
+    ) -> Any:
+        """Spin until ``done()`` is truthy (and return it); fail after ``timeout`` s or if a node dies."""
+        deadline = time.monotonic() + timeout
+        checked = -math.inf
+        while True:
+            now = time.monotonic()
+            if now - checked >= 0.01:  # spin several callbacks between checks at high rates
+                checked = now
+                result = done()
+                if result:
+                    return result
+                if procs is not None:
+                    procs.check_alive()
+                if now > deadline:
+                    names = procs.procs if procs is not None else {}
+                    logs = "\n".join(f"--- {n}\n{procs.tail(n)}" for n in names)
+                    raise AssertionError(f"timed out after {timeout} s waiting for {what}\n{logs}")
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def spin_for(self, seconds: float, procs: LoopProcesses | None = None) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.01)
+        if procs is not None:
+            procs.check_alive()
+
+    def call(self, client: Any, request: Any, timeout: float = 10.0) -> Any:
+        future = client.call_async(request)
+        self.executor.spin_until_future_complete(future, timeout_sec=timeout)
+        assert future.done(), f"no answer from {client.srv_name} within {timeout} s"
+        return future.result()
+
+
+@pytest.fixture
+def probe(ros_domain: int) -> Iterator[Probe]:
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx, args=[])
+    node = executor = None
+    try:
+        node = rclpy.create_node("fault_probe", context=ctx, start_parameter_services=False)
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(node)
+        p = Probe(ctx, node, executor)
+        node.create_subscription(DiagnosticArray, "/diagnostics", p.on_diagnostics, DIAGNOSTICS_QOS)
+        yield p
+    finally:
+        if executor is not None:
+            executor.shutdown(timeout_sec=2.0)
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+def override_file(folder: Path, **plant: Any) -> Path:
+    """A parameter file for the plant simulator node, loaded after config/ros/slfm.yaml.
+
+    The key is ``/**/plant_simulator``: a bare ``plant_simulator`` does not match the node once
+    it is pushed into a namespace (``-r __ns:=/arm1``), and would be silently ignored there.
+    """
+    lines = ["/**/plant_simulator:", "  ros__parameters:"]
+    lines += [f"    {key}: {value}" for key, value in plant.items()]
+    path = folder / "override.yaml"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def ros_args(folder: Path, *extra: str, **plant: Any) -> list[str]:
+    return ["--params-file", str(CONFIG), "--params-file", str(override_file(folder, **plant)), *extra]
+
+
+def first(samples: list[Sample], start: int, pred: Callable[[Sample], bool]) -> Sample | None:
+    """The first of ``samples[start:]`` with ``pred``, or None."""
+    return next((s for s in samples[start:] if pred(s)), None)
+
+
+def finite(sample: Sample) -> bool:
+    keys = (*STATE, "d", "w", "u_prev")
+    return all(k in sample.values and math.isfinite(sample.values[k]) for k in keys)
+
+
+def no_tracebacks(procs: LoopProcesses) -> None:
+    for name in NODES:
+        assert "Traceback" not in procs.log(name), f"{name} printed a traceback:\n{procs.tail(name, 40)}"
+
+
+# ---------------------------------------------------------------- 1. dead controller
+@pytest.mark.slow
+@pytest.mark.ros
+def test_dead_controller_watchdog_and_recovery(probe: Probe, tmp_path: Path, record_property) -> None:
+    procs = LoopProcesses(
+        tmp_path,
+        ros_args(tmp_path, "-p", "timing:=realtime", duration=0.0, command_timeout=COMMAND_TIMEOUT),
+    )
+    probe.watch_truth("ground_truth", reliable=False)
+    try:
+        procs.start_all()
+
+        # The loop runs: the controller's voltage reaches the plant and the plant reports OK.
+        def plant_ok(since: float) -> Status | None:
+            ok = [s for s in probe.statuses("plant_simulator", since) if s.level == 0]
+            return ok[-1] if ok else None
+
+        probe.spin_until(
+            lambda: any(s.values.get("u_prev", 0.0) != 0.0 for s in probe.truth[-50:]),
+            60.0,
+            "non-zero u_prev on ground_truth",
+            procs,
+        )
+        status = probe.spin_until(lambda: plant_ok(-math.inf), 10.0, "plant status OK", procs)
+        assert status.values["timing"] == "realtime" and status.message == "running"
+        probe.spin_for(0.5, procs)
+
+        # Kill the controller.
+        kill_ns, kill_wall, i_kill = time.time_ns(), time.monotonic(), len(probe.truth)
+        procs.kill("controller")
+
+        def first_zero() -> Sample | None:
+            return first(probe.truth, i_kill, lambda s: s.stamp > kill_ns and s.values["u_prev"] == 0.0)
+
+        zero = probe.spin_until(first_zero, 5.0, "u_prev == 0.0 after the kill", procs)
+        watchdog_s = (zero.stamp - kill_ns) * 1e-9
+        watchdog_recv_s = zero.wall - kill_wall
+
+        def timeout_warn() -> Status | None:
+            warn = [
+                s
+                for s in probe.statuses("plant_simulator", kill_wall)
+                if s.level == 1 and "holding 0 V" in s.message
+            ]
+            return warn[0] if warn else None
+
+        warn = probe.spin_until(timeout_warn, COMMAND_TIMEOUT + 3.0, "WARN holding 0 V", procs)
+        diag_s = warn.wall - kill_wall
+        assert warn.message == "command timeout: holding 0 V"
+        assert warn.number("applied_voltage_V") == 0.0
+        assert warn.number("command_timeouts") >= 1
+        # Nothing but 0 V from the first zero sample on while the controller is dead.
+        probe.spin_for(0.3, procs)
+        held = [s for s in probe.truth if s.stamp >= zero.stamp]
+        assert len(held) > 50
+        assert all(s.values["u_prev"] == 0.0 for s in held)
+        assert "command timeout (50 ms): holding 0 V" in procs.log("plant_simulator")
+
+        # Restart the controller: the loop resumes.
+        restart_ns, restart_wall, i_restart = time.time_ns(), time.monotonic(), len(probe.truth)
+        procs.start("controller")
+
+        def resumed() -> Sample | None:
+            return first(probe.truth, i_restart, lambda s: s.stamp > restart_ns and s.values["u_prev"] != 0.0)
+
+        back = probe.spin_until(resumed, 60.0, "non-zero u_prev after the restart", procs)
+        resume_s = back.wall - restart_wall
+        ok = probe.spin_until(lambda: plant_ok(back.wall), 10.0, "plant status OK after the restart", procs)
+        assert ok.message == "running"
+        # Resumed for good: 200 samples in a row under the controller's voltage. (Not every
+        # sample: on a loaded machine a fresh process may miss a period and trip the watchdog.)
+        streak = {"next": i_restart, "run": 0}
+
+        def steady() -> bool:
+            for s in probe.truth[streak["next"] :]:
+                live = s.stamp > restart_ns and s.values["u_prev"] != 0.0
+                streak["run"] = streak["run"] + 1 if live else 0
+                if streak["run"] >= 200:
+                    return True
+            streak["next"] = len(probe.truth)
+            return False
+
+        probe.spin_until(steady, 20.0, "200 samples in a row with u_prev != 0 after the restart", procs)
+        assert all(finite(s) for s in probe.truth)
+        procs.check_alive()
+        no_tracebacks(procs)
+    finally:
+        procs.stop()
+
+    # The watchdog holds the last command for command_timeout, then 0 V from the next period.
+    assert watchdog_s <= COMMAND_TIMEOUT + 0.25, f"watchdog fired after {watchdog_s:.3f} s"
+    for key, value in {
+        "watchdog_stamp_s": watchdog_s,
+        "watchdog_received_s": watchdog_recv_s,
+        "diagnostics_warn_s": diag_s,
+        "resume_after_restart_s": resume_s,
+    }.items():
+        record_property(key, round(value, 4))
+    print(
+        f"\nwatchdog: 0 V {watchdog_s * 1e3:.1f} ms after SIGKILL (sample stamps; received after "
+        f"{watchdog_recv_s * 1e3:.1f} ms), WARN on /diagnostics after {diag_s:.2f} s, loop back "
+        f"{resume_s:.2f} s after the restart"
+    )
+
+
+# ---------------------------------------------------------------- 2. malformed inputs
+@pytest.mark.slow
+@pytest.mark.ros
+def test_malformed_inputs_dropped_with_throttled_warning(probe: Probe, tmp_path: Path) -> None:
+    procs = LoopProcesses(tmp_path, ros_args(tmp_path, duration=0.0))
+    probe.watch_truth("ground_truth", reliable=True)
+    topics = ("command", "disturbance", "setpoint", "measurement", "estimate")
+    nan, inf = math.nan, math.inf
+    names = estimate_names(STATE, 1)
+    good_estimate = [0.0] * len(names)
+
+    def bursts(ns: int) -> dict[str, list[JointState]]:
+        """One of each malformed kind per topic, stamped with the current sample."""
+        bad_estimate = list(good_estimate)
+        bad_estimate[names.index("d_hat")] = nan
+        return {
+            "command": [
+                joint_state(ns, ("motor",), effort=(nan,)),
+                joint_state(ns, ("motor",), effort=(inf,)),
+                joint_state(ns, ("motor",), effort=(-inf,)),
+                joint_state(ns, ("motor",), effort=(1.0, 2.0)),
+                joint_state(ns, ("elbow",), effort=(1.0,)),
+            ],
+            "disturbance": [joint_state(ns, ("w",), (nan,))],
+            "setpoint": [joint_state(ns, ("servo",), (nan,)), joint_state(ns, ("servo",), (inf,))],
+            "measurement": [
+                joint_state(ns, ("servo",), (inf,), effort=(0.0,)),
+                joint_state(ns, ("servo",), (0.1,), effort=(nan,)),
+            ],
+            "estimate": [
+                joint_state(ns, names, bad_estimate),
+                joint_state(ns, ("x1_hat", "x2_hat", "d_hat"), (0.0, 0.0, 0.0)),
+                joint_state(ns, names[:-1], good_estimate[:-1]),
+            ],
+        }
+
+    repeat = 4
+    sent = dict.fromkeys(topics, 0)
+    try:
+        procs.start_all()
+        probe.spin_until(lambda: len(probe.truth) > 200, 60.0, "ground_truth samples", procs)
+        # Created once the loop runs: a test publisher on command or disturbance would count as
+        # a peer for the simulator's start. Same QoS as the nodes (lockstep: reliable).
+        qos = loop_qos(True, depth=100)
+        pubs = {topic: probe.node.create_publisher(JointState, topic, qos) for topic in topics}
+        probe.spin_until(
+            lambda: all(p.get_subscription_count() >= 1 for p in pubs.values()),
+            20.0,
+            "the nodes to match the test publishers",
+            procs,
+        )
+        start_stamp = probe.truth[-1].stamp
+        first_inject = time.monotonic()
+        for burst in range(2):
+            ns = probe.truth[-1].stamp
+            for topic, msgs in bursts(ns).items():
+                for _ in range(repeat if burst == 0 else 1):
+                    for msg in msgs:
+                        pubs[topic].publish(msg)
+                        sent[topic] += 1
+            probe.spin_for(3.5 if burst == 0 else 1.0, procs)
+
+        receiver = {
+            "command": "plant_simulator",
+            "disturbance": "plant_simulator",
+            "setpoint": "controller",
+            "estimate": "controller",
+            "measurement": "observer",
+        }
+        first_of_second_burst = {topic: repeat * len(msgs) + 1 for topic, msgs in bursts(0).items()}
+
+        def warned() -> bool:
+            for topic, node in receiver.items():
+                lines = re.findall(rf"{topic}: dropped \(.*\)", procs.log(node))
+                if len(lines) < 2:
+                    return False
+            return True
+
+        probe.spin_until(warned, 10.0, "two warnings per topic in the node logs", procs)
+        for topic, node in receiver.items():
+            lines = re.findall(rf"^\[WARN\] .*?\]: {topic}: dropped (\(.*)$", procs.log(node), re.M)
+            # Throttled: one line for the first burst, one (counting) for the second.
+            assert len(lines) == 2, (topic, lines)
+            assert "so far" not in lines[0], (topic, lines)
+            assert lines[1].endswith(f"({first_of_second_burst[topic]} so far)"), (topic, lines)
+        plant_log = procs.log("plant_simulator")
+        assert "command: dropped (non-finite effort [nan])" in plant_log
+        assert "command: dropped (effort has 2 entries for 1 names" not in plant_log  # suppressed
+        assert "estimate: dropped (non-finite position" in procs.log("controller")
+        assert "measurement: dropped (non-finite position [inf])" in procs.log("observer")
+
+        # Every dropped message is counted (reliable delivery: nothing was lost).
+        def counted(since: float) -> bool:
+            ctrl, obs = probe.statuses("controller", since), probe.statuses("observer", since)
+            return bool(ctrl and obs) and (
+                ctrl[-1].number("dropped_messages") == sent["setpoint"] + sent["estimate"]
+                and obs[-1].number("dropped_messages") == sent["measurement"]
+            )
+
+        probe.spin_until(lambda: counted(time.monotonic() - 0.9), 5.0, "dropped_messages counts", procs)
+
+        # The loop went on and stayed finite.
+        later = [s for s in probe.truth if s.stamp > start_stamp]
+        assert len(later) > 200, "the loop stopped stepping after the injection"
+        stamps = [s.stamp for s in later]
+        assert stamps == sorted(stamps)
+        assert all(finite(s) for s in probe.truth), [s for s in probe.truth if not finite(s)][:3]
+        plant = probe.statuses("plant_simulator", first_inject)[-1]
+        assert plant.level == 0 and math.isfinite(plant.number("applied_voltage_V"))
+        assert plant.number("sim_time_s") > stamps[0] * 1e-9
+        procs.check_alive()
+        no_tracebacks(procs)
+    finally:
+        procs.stop()
+
+
+# ---------------------------------------------------------------- 3. parameters
+@pytest.mark.slow
+@pytest.mark.ros
+def test_controller_parameter_refusal(probe: Probe, tmp_path: Path) -> None:
+    procs = LoopProcesses(tmp_path, ros_args(tmp_path, duration=0.0))
+    set_client = probe.node.create_client(SetParameters, "/controller/set_parameters")
+    atomic_client = probe.node.create_client(SetParametersAtomically, "/controller/set_parameters_atomically")
+    get_client = probe.node.create_client(GetParameters, "/controller/get_parameters")
+
+    def set_params(*params: Parameter) -> list[Any]:
+        req = SetParameters.Request(parameters=[p.to_parameter_msg() for p in params])
+        return list(probe.call(set_client, req).results)
+
+    def get(*names: str) -> list[Any]:
+        res = probe.call(get_client, GetParameters.Request(names=list(names)))
+        values = [parameter_value_to_python(v) for v in res.values]
+        return [v if isinstance(v, (str, int, float)) else list(v) for v in values]
+
+    def controller_samples() -> float:
+        s = probe.statuses("controller")
+        return s[-1].number("samples") if s else 0.0
+
+    try:
+        procs.start_all()
+        probe.spin_until(lambda: controller_samples() > 100, 60.0, "the controller controlling", procs)
+        graph = probe.node.get_node_names_and_namespaces()
+        assert ("controller", "/") in graph, graph
+        for client in (set_client, atomic_client, get_client):
+            assert client.wait_for_service(timeout_sec=10.0), client.srv_name
+        c0 = [5.0, -24.3847, 1.0, -0.2]
+        assert get("k_s", "alpha", "c") == [30.0, 4.5, c0]
+        t_start = time.monotonic()
+
+        # k_s < 0: refused (the range, or the controller's own check), unchanged.
+        (res,) = set_params(Parameter("k_s", Parameter.Type.DOUBLE, -1.0))
+        assert not res.successful and "k_s" in res.reason, res.reason
+        assert get("k_s") == [30.0]
+
+        # c Bu = 0: the equivalent control is undefined; refused by the design check.
+        (res,) = set_params(Parameter("c", Parameter.Type.DOUBLE_ARRAY, [0.0, 0.0, 0.0, 0.0]))
+        assert not res.successful and "c Bu = 0" in res.reason, res.reason
+        assert get("c") == [c0]
+
+        # Further bad values, each refused with a reason, none crashing the node.
+        (res,) = set_params(Parameter("c", Parameter.Type.DOUBLE_ARRAY, [1.0, 2.0]))
+        assert not res.successful and "surface.c" in res.reason, res.reason
+        (res,) = set_params(Parameter("k_s", Parameter.Type.STRING, "fast"))
+        assert not res.successful and "k_s" in res.reason, res.reason
+        assert get("k_s", "c") == [30.0, c0]
+        procs.check_alive()
+
+        # An integer where a double is declared: accepted, used as a float.
+        (res,) = set_params(Parameter("alpha", Parameter.Type.INTEGER, 3))
+        assert res.successful, res.reason
+        assert get("alpha") == [3]
+
+        def gains(k_s: float, alpha: float) -> Callable[[], bool]:
+            def check() -> bool:
+                s = probe.statuses("controller", time.monotonic() - 1.1)
+                return bool(s) and (s[-1].number("gain_k_s"), s[-1].number("gain_alpha")) == (k_s, alpha)
+
+            return check
+
+        probe.spin_until(gains(30.0, 3.0), 5.0, "gain_alpha 3 on /diagnostics", procs)
+
+        # Two valid gains in one request: both accepted and read back.
+        results = set_params(
+            Parameter("k_s", Parameter.Type.DOUBLE, 20.0), Parameter("alpha", Parameter.Type.DOUBLE, 5.0)
+        )
+        assert [r.successful for r in results] == [True, True], [r.reason for r in results]
+        assert get("k_s", "alpha") == [20.0, 5.0]
+        probe.spin_until(gains(20.0, 5.0), 5.0, "the new gains on /diagnostics", procs)
+
+        # An atomic set with one bad value changes nothing.
+        req = SetParametersAtomically.Request(
+            parameters=[
+                Parameter("k_s", Parameter.Type.DOUBLE, 25.0).to_parameter_msg(),
+                Parameter("alpha", Parameter.Type.DOUBLE, -2.0).to_parameter_msg(),
+            ]
+        )
+        res = probe.call(atomic_client, req).result
+        assert not res.successful and "alpha" in res.reason, res.reason
+        assert get("k_s", "alpha") == [20.0, 5.0]
+
+        # The controller kept running: diagnostics every second, samples still growing.
+        samples = controller_samples()
+        probe.spin_for(2.5, procs)
+        assert controller_samples() > samples
+        walls = [s.wall for s in probe.statuses("controller", t_start - 1.5)]
+        gaps = [b - a for a, b in pairwise(walls)]
+        assert walls and max(gaps) < 3.0, gaps
+        last = probe.statuses("controller")[-1]
+        assert last.level == 0 and last.message == "controlling"
+        assert "parameter update refused" in procs.log("controller")
+        procs.check_alive()
+        no_tracebacks(procs)
+    finally:
+        procs.stop()
+
+
+# ---------------------------------------------------------------- 4. namespace
+@pytest.mark.slow
+@pytest.mark.ros
+def test_loop_runs_in_a_namespace(probe: Probe, tmp_path: Path) -> None:
+    duration = 1.0
+    procs = LoopProcesses(
+        tmp_path,
+        ["-r", "__ns:=/arm1", *ros_args(tmp_path, duration=duration, required_recorders=1)],
+    )
+    probe.watch_truth("/arm1/ground_truth", reliable=True)
+    root_truth: list[JointState] = []
+    probe.node.create_subscription(JointState, "/ground_truth", root_truth.append, loop_qos(True))
+
+    def finished() -> Status | None:
+        done = [s for s in probe.statuses("plant_simulator") if s.values.get("finished") == "True"]
+        return done[-1] if done else None
+
+    try:
+        procs.start_all()
+        status = probe.spin_until(finished, 60.0, "the run to complete", procs)
+        probe.spin_for(0.5, procs)
+        # The nodes stay up after the run: look at the graph (names arrive after the topics).
+        wanted = {(n, "/arm1") for n in NODES}
+        probe.spin_until(
+            lambda: wanted <= set(probe.node.get_node_names_and_namespaces()), 10.0, "node names", procs
+        )
+        nodes = set(probe.node.get_node_names_and_namespaces())
+        topics = dict(probe.node.get_topic_names_and_types())
+        publishers = {
+            f"{ns}{topic}": probe.node.count_publishers(f"{ns}{topic}")
+            for topic in ("measurement", "estimate", "command", "setpoint", "disturbance", "ground_truth")
+            for ns in ("/", "/arm1/")
+        }
+    finally:
+        codes = procs.stop()
+
+    assert not {n for n, ns in nodes if ns == "/"} - {"fault_probe"}, nodes
+    for name, count in publishers.items():
+        # One publisher each inside the namespace, none at the root (the probe's own
+        # /ground_truth subscription is there, but nobody publishes on it).
+        assert count == (1 if name.startswith("/arm1/") else 0), (publishers, sorted(topics))
+    assert "/diagnostics" in topics  # absolute by design
+    assert not root_truth
+    n = round(duration / DT)
+    stamps = [s.stamp for s in probe.truth]
+    assert sorted(set(stamps)) == [k * 1_000_000 for k in range(n + 1)], (len(stamps), stamps[:3])
+    assert stamps == sorted(stamps)
+    if len(stamps) > n + 1:
+        # A sample is published twice only when the lockstep watchdog re-sends it (a first
+        # message lost while discovery completes, on a loaded machine).
+        assert "re-sending the sample" in procs.log("plant_simulator"), (len(stamps), stamps[:3])
+    assert all(finite(s) for s in probe.truth)
+    assert any(s.values["u_prev"] != 0.0 for s in probe.truth)
+    assert status.level == 0 and status.message == "finished"
+    assert status.number("steps") == n
+    assert all(c in (0, -signal.SIGINT) for c in codes.values()), codes
+    no_tracebacks(procs)
