@@ -47,6 +47,19 @@ class LoopRecord:
     first_wall: float | None = None  # monotonic time of the first and last sample received
     last_wall: float | None = None
     run_wall: float = float("nan")
+    armed: bool = False
+
+    def complete(self, timing: str) -> bool:
+        """Every sample the simulator reports stepped is here (with its command in lockstep)."""
+        try:
+            steps = int(float(self.plant_status.get("steps", "nan")))
+        except ValueError:
+            return False
+        if len(self.truth) < steps + 1:
+            return False
+        last = max(self.truth)
+        return timing != "lockstep" or (last in self.command and len(self.setpoint) >= steps + 1)
+
     cpu_percent: dict[str, float] = field(default_factory=dict)
 
 
@@ -124,11 +137,23 @@ def _monitor(record: LoopRecord, timing: str, context: object):
                 record.plant_status = {kv.key: kv.value for kv in status.values}
                 record.finished = record.plant_status.get("finished") == "True"
 
-    node.create_subscription(JointState, "ground_truth", on_truth, qos)
-    node.create_subscription(JointState, "setpoint", on_setpoint, qos)
+    setpoint_sub = node.create_subscription(JointState, "setpoint", on_setpoint, qos)
+    command_sub = None
     if timing == LOCKSTEP:  # in real time u comes from ground_truth's u_prev (one delivery fewer)
-        node.create_subscription(JointState, "command", on_command, qos)
+        command_sub = node.create_subscription(JointState, "command", on_command, qos)
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, DIAGNOSTICS_QOS)
+
+    def arm() -> bool:
+        """Subscribe to ground_truth once the other recordings are matched: the simulator waits
+        for that subscriber (required_recorders), so no sample can start unrecorded."""
+        if record.armed:
+            return True
+        if setpoint_sub.get_publisher_count() and (command_sub is None or command_sub.get_publisher_count()):
+            node.create_subscription(JointState, "ground_truth", on_truth, qos)
+            record.armed = True
+        return record.armed
+
+    node.arm = arm  # type: ignore[attr-defined]
     return node
 
 
@@ -139,11 +164,21 @@ def _assemble(
     stamps = sorted(record.truth)
     if len(stamps) < 2:
         raise RuntimeError("bringup: the monitor received fewer than two samples")
+    if timing == "lockstep" and not record.complete(timing):
+        raise RuntimeError(
+            f"bringup: incomplete recording ({len(stamps)} samples, {len(record.setpoint)} set points, "
+            f"{len(record.command)} commands for {record.plant_status.get('steps')} steps)"
+        )
     n = scenario.plant.n
     truth = np.array([record.truth[s] for s in stamps])
     x = truth[:, :n]
     applied = truth[1:, n + 2]  # u_prev of sample k+1 = u applied over [t_k, t_k+1)
-    last = record.command.get(stamps[-1], applied[-1])
+    if timing == "lockstep":
+        if stamps[-1] not in record.command:
+            raise RuntimeError("bringup: the command answering the last sample was not recorded")
+        last = record.command[stamps[-1]]
+    else:
+        last = applied[-1]  # real time: the last command is never applied; hold the one before
     u = np.append(applied, last)
     if timing == "lockstep":
         r = np.array([record.setpoint.get(s, np.nan) for s in stamps])
@@ -235,7 +270,7 @@ def run_closed_loop(
                     procs[name] = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT)
             executor = LoopExecutor(monitor, wake_period=0.05)
             deadline = time.monotonic() + timeout
-            _spin_until(executor, monitor, record, procs, deadline, logs)
+            _spin_until(executor, monitor, record, procs, deadline, logs, timing)
         finally:
             exit_codes = _stop(procs)
             if monitor is not None:
@@ -244,13 +279,14 @@ def run_closed_loop(
     return _assemble(record, scenario, exit_codes, timing)
 
 
-def _spin_until(executor, monitor, record, procs, deadline, logs) -> None:
+def _spin_until(executor, monitor, record, procs, deadline, logs, timing) -> None:
     """Spin the monitor until the simulator says the run is complete; CPU use of each node
     between the first sample and the end goes into ``record.cpu_percent``."""
     from rclpy.executors import ExternalShutdownException
 
     cpu_start: dict[str, float] = {}
     while not record.finished:
+        monitor.arm()
         if not cpu_start and record.first_wall is not None:
             cpu_start = {name: cpu_seconds(p.pid) for name, p in procs.items()}
         try:
@@ -264,6 +300,10 @@ def _spin_until(executor, monitor, record, procs, deadline, logs) -> None:
                 raise RuntimeError(f"bringup: {name} exited early with status {code}: {' | '.join(tail)}")
         if time.monotonic() > deadline:
             raise RuntimeError("bringup: the run did not complete in time (see the node logs)")
+    # The final status can overtake the last samples (another topic): wait for them.
+    settle = time.monotonic() + 3.0
+    while not record.complete(timing) and time.monotonic() < settle:
+        executor.spin_once()
     span = (record.last_wall or 0.0) - (record.first_wall or 0.0)
     if cpu_start and span > 0:
         record.cpu_percent = {

@@ -6,6 +6,7 @@ Nothing here computes control math; it turns messages into core calls and back.
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
 from collections import deque
@@ -14,11 +15,13 @@ from typing import Any
 
 import numpy as np
 import rclpy
+import rclpy.logging
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -283,14 +286,19 @@ OK, WARN, ERROR = DiagnosticStatus.OK[0], DiagnosticStatus.WARN[0], DiagnosticSt
 def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     """Start one node, spin it until SIGINT/SIGTERM, shut down without a traceback.
 
-    A configuration or design error stops the node with one line naming the culprit and exit
-    status 2 (no output was ever sent, so the actuator stays at its safe 0 V).
+    A configuration or design error, or a parameter value rclpy refuses, stops the node with one
+    line naming the culprit and exit status 2 (no output was ever sent, so the actuator stays at
+    its safe 0 V). After a clean shutdown the process exits at once (``os._exit``): interpreter
+    and DDS teardown otherwise take up to a second more, and a node must stop within 2 s.
     """
+    # rcl logs its own line for a bad params file; ours below names the file once.
+    rclpy.logging.set_logger_level("rcl", rclpy.logging.LoggingSeverity.FATAL)
     try:
         rclpy.init(args=args if args is not None else sys.argv)
     except RCLError as exc:
         print(f"[egeso_smc_ros] cannot start: {str(exc).splitlines()[0]}", file=sys.stderr)
-        return 2
+        return _exit(2)
+    rclpy.logging.set_logger_level("rcl", rclpy.logging.LoggingSeverity.UNSET)
     node: Node | None = None
     code = 0
     try:
@@ -301,6 +309,9 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     except (ConfigurationError, DesignError) as exc:
         print(f"[egeso_smc_ros] {exc}", file=sys.stderr)
         code = 2
+    except ParameterException as exc:
+        print(f"[egeso_smc_ros] parameter {str(exc).splitlines()[0]}", file=sys.stderr)
+        code = 2
     finally:
         if node is not None:
             close = getattr(node, "close", None)
@@ -308,4 +319,10 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
                 close()
             node.destroy_node()
         rclpy.try_shutdown()
-    return code
+    return _exit(code)
+
+
+def _exit(code: int) -> int:
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)

@@ -6,7 +6,7 @@ four-process lockstep loop near 450 samples/s and makes a 1 kHz real-time loop i
 two cores. (rclpy.experimental.EventsExecutor hangs and ignores SIGTERM with these wheels.)
 This executor builds the wait set once and runs callbacks directly. It serves what the loop
 nodes have: subscriptions, timers, services (parameter services), guard conditions and event
-handlers (waitables); entities must all exist before :meth:`spin`.
+handlers (waitables); entities created later are picked up at the next wake-up.
 """
 
 from __future__ import annotations
@@ -57,9 +57,17 @@ class LoopExecutor:
         self.timer_of = {t.handle.pointer: t for t in self.timers}
         self.service_of = {s.handle.pointer: s for s in self.services}
 
+    def _entities_changed(self) -> bool:
+        node = self.node
+        now = (sum(1 for _ in node.subscriptions), sum(1 for _ in node.timers), sum(1 for _ in node.services))
+        return now != (len(self.subs), len(self.timers), len(self.services))
+
     def spin_once(self) -> None:
         """Wait up to the wake period and run everything that became ready."""
         if not hasattr(self, "wait_set"):
+            self._prepare()
+        elif self._entities_changed():  # e.g. a subscription created after the first spin
+            self.sigint.destroy()
             self._prepare()
         wait_set = self.wait_set
         wait_set.clear_entities()
