@@ -7,6 +7,6 @@ bash "$root/scripts/setup_venv.sh"
 . "$root/scripts/env.sh"
 cd "$root"
 echo "== ruff"
-ruff check egeso_smc_ros test bench
+ruff check egeso_smc_ros test bench launch
 echo "== pytest"
 python -m pytest test "$@"
