@@ -137,10 +137,13 @@ def _monitor(record: LoopRecord, timing: str, context: object):
                 record.plant_status = {kv.key: kv.value for kv in status.values}
                 record.finished = record.plant_status.get("finished") == "True"
 
-    setpoint_sub = node.create_subscription(JointState, "setpoint", on_setpoint, qos)
+    # In lockstep set points and commands are kept for late joiners (transient local): samples
+    # published before this subscription's match completed still arrive.
+    late = loop_qos(timing == LOCKSTEP, depth=1000, keep_for_late_joiners=timing == LOCKSTEP)
+    setpoint_sub = node.create_subscription(JointState, "setpoint", on_setpoint, late)
     command_sub = None
     if timing == LOCKSTEP:  # in real time u comes from ground_truth's u_prev (one delivery fewer)
-        command_sub = node.create_subscription(JointState, "command", on_command, qos)
+        command_sub = node.create_subscription(JointState, "command", on_command, late)
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, DIAGNOSTICS_QOS)
 
     def arm() -> bool:

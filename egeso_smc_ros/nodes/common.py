@@ -54,14 +54,18 @@ def steady_clock() -> Clock:
 
 
 # ---------------------------------------------------------------- QoS
-def loop_qos(reliable: bool, depth: int = 10) -> QoSProfile:
+def loop_qos(reliable: bool, depth: int = 10, keep_for_late_joiners: bool = False) -> QoSProfile:
     """QoS of the loop topics: reliable in lockstep (no sample may be lost), best effort in
-    real time (a late sample is worth less than a fresh one)."""
+    real time (a late sample is worth less than a fresh one).
+
+    ``keep_for_late_joiners`` (transient local) lets a subscriber whose match completes a few
+    samples late, as discovery allows, still receive them; volatile subscribers are unaffected.
+    """
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
         depth=depth,
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.VOLATILE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if keep_for_late_joiners else DurabilityPolicy.VOLATILE,
     )
 
 

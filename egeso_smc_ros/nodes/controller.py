@@ -85,7 +85,10 @@ class ControllerNode(Node):
         self.n = plant.n
         reliable = self.timing == LOCKSTEP
         qos = loop_qos(reliable, depth=100 if reliable else 5)
-        self.pub_command = self.create_publisher(JointState, "command", qos)
+        # Kept for late joiners in lockstep, so that a recorder that matches late misses nothing.
+        self.pub_command = self.create_publisher(
+            JointState, "command", loop_qos(reliable, 100 if reliable else 5, keep_for_late_joiners=reliable)
+        )
         self.pub_state = self.create_publisher(JointState, "controller_state", qos)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
         self.create_subscription(JointState, "estimate", self.on_estimate, qos)

@@ -71,7 +71,8 @@ class ReferenceGenerator(Node):
             "disturbance_profile",
         )
         reliable = self.timing == LOCKSTEP
-        qos = loop_qos(reliable, depth=100 if reliable else 5)
+        # Kept for late joiners in lockstep, so that a recorder that matches late misses nothing.
+        qos = loop_qos(reliable, depth=100 if reliable else 5, keep_for_late_joiners=reliable)
         self.pub_setpoint = self.create_publisher(JointState, "setpoint", qos)
         self.pub_disturbance = self.create_publisher(JointState, "disturbance", qos)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
