@@ -11,6 +11,7 @@ import sys
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -295,10 +296,18 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     its safe 0 V). After a clean shutdown the process exits at once (``os._exit``): interpreter
     and DDS teardown otherwise take up to a second more, and a node must stop within 2 s.
     """
+    argv = args if args is not None else sys.argv
+    user_args = argv[1 : argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
+    if "-h" in user_args or "--help" in user_args:
+        module = sys.modules.get(getattr(factory, "__module__", ""))
+        name = Path(argv[0]).stem if argv else "node"  # the executable, or the module file
+        print(f"usage: ros2 run egeso_smc_ros {name} [--ros-args --params-file FILE -p NAME:=VALUE ...]\n")
+        print((module.__doc__ or "").strip() if module else "")
+        return 0
     # rcl logs its own line for a bad params file; ours below names the file once.
     rclpy.logging.set_logger_level("rcl", rclpy.logging.LoggingSeverity.FATAL)
     try:
-        rclpy.init(args=args if args is not None else sys.argv)
+        rclpy.init(args=argv)
     except RCLError as exc:
         print(f"[egeso_smc_ros] cannot start: {str(exc).splitlines()[0]}", file=sys.stderr)
         return _exit(2)
