@@ -195,6 +195,13 @@ def _assemble(
             if len(sp_stamps)
             else np.full(len(stamps), np.nan)
         )
+        # The loop may start a few samples before the first set point arrives (the controller
+        # holds 0 V until then): the run is analysed from the first set point on.
+        known = ~np.isnan(r)
+        if not np.any(known):
+            raise RuntimeError("bringup: no set point was recorded")
+        first = int(np.argmax(known))
+        stamps, x, u, r = stamps[first:], x[first:], u[first:], r[first:]
     if np.any(np.isnan(r)):
         missing = int(np.sum(np.isnan(r)))
         raise RuntimeError(f"bringup: {missing} samples without a recorded set point")
