@@ -114,10 +114,10 @@ def _monitor(record: LoopRecord, timing: str, context: object):
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
 
-    from .nodes.common import DIAGNOSTICS_QOS, LOCKSTEP, loop_qos, stamp_ns
+    from .nodes.common import DIAGNOSTICS_QOS, LOCKSTEP, recorded_qos, stamp_ns
 
     node = Node("bringup_monitor", context=context, start_parameter_services=False)
-    qos = loop_qos(timing == LOCKSTEP, depth=1000)
+    qos = recorded_qos(timing == LOCKSTEP)
 
     def on_truth(msg: JointState) -> None:
         record.truth[stamp_ns(msg.header.stamp)] = np.array(msg.position, dtype=float)
@@ -137,13 +137,11 @@ def _monitor(record: LoopRecord, timing: str, context: object):
                 record.plant_status = {kv.key: kv.value for kv in status.values}
                 record.finished = record.plant_status.get("finished") == "True"
 
-    # In lockstep set points and commands are kept for late joiners (transient local): samples
-    # published before this subscription's match completed still arrive.
-    late = loop_qos(timing == LOCKSTEP, depth=1000, keep_for_late_joiners=timing == LOCKSTEP)
-    setpoint_sub = node.create_subscription(JointState, "setpoint", on_setpoint, late)
+    # recorded_qos: samples published before a match completes, or while this process lags, arrive.
+    setpoint_sub = node.create_subscription(JointState, "setpoint", on_setpoint, qos)
     command_sub = None
     if timing == LOCKSTEP:  # in real time u comes from ground_truth's u_prev (one delivery fewer)
-        command_sub = node.create_subscription(JointState, "command", on_command, late)
+        command_sub = node.create_subscription(JointState, "command", on_command, qos)
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, DIAGNOSTICS_QOS)
 
     def arm() -> bool:

@@ -70,6 +70,20 @@ def loop_qos(reliable: bool, depth: int = 10, keep_for_late_joiners: bool = Fals
     )
 
 
+#: How far (in samples) a recorder may lag behind a lockstep loop without losing a message.
+RECORDER_LAG = 10_000
+
+
+def recorded_qos(reliable: bool) -> QoSProfile:
+    """QoS of published topics a recorder must get completely: in lockstep reliable, transient
+    local and a deep history, so that neither a recorder whose match completes late nor one that
+    falls behind for a while loses a sample (the loop never waits for it); in real time like the
+    loop topics."""
+    if not reliable:
+        return loop_qos(False, depth=5)
+    return loop_qos(True, depth=RECORDER_LAG, keep_for_late_joiners=True)
+
+
 DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 CLOCK_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 

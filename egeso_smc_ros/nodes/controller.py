@@ -44,6 +44,7 @@ from .common import (
     joint_state,
     loop_qos,
     read_joint_state,
+    recorded_qos,
     run_node,
     stamp_ns,
     steady_clock,
@@ -85,11 +86,8 @@ class ControllerNode(Node):
         self.n = plant.n
         reliable = self.timing == LOCKSTEP
         qos = loop_qos(reliable, depth=100 if reliable else 5)
-        # Kept for late joiners in lockstep, so that a recorder that matches late misses nothing.
-        self.pub_command = self.create_publisher(
-            JointState, "command", loop_qos(reliable, 100 if reliable else 5, keep_for_late_joiners=reliable)
-        )
-        self.pub_state = self.create_publisher(JointState, "controller_state", qos)
+        self.pub_command = self.create_publisher(JointState, "command", recorded_qos(reliable))
+        self.pub_state = self.create_publisher(JointState, "controller_state", recorded_qos(reliable))
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
         self.create_subscription(JointState, "estimate", self.on_estimate, qos)
         self.create_subscription(JointState, "setpoint", self.on_setpoint, qos)

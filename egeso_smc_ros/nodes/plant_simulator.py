@@ -43,6 +43,7 @@ from .common import (
     loop_qos,
     ns_stamp,
     read_joint_state,
+    recorded_qos,
     run_node,
     stamp_ns,
     steady_clock,
@@ -112,8 +113,8 @@ class PlantSimulator(Node):
         reliable = self.timing == LOCKSTEP
         qos = loop_qos(reliable, depth=100 if reliable else 5)
         self.pub_measurement = self.create_publisher(JointState, "measurement", qos)
-        self.pub_joint_states = self.create_publisher(JointState, "joint_states", qos)
-        self.pub_truth = self.create_publisher(JointState, "ground_truth", qos)
+        self.pub_joint_states = self.create_publisher(JointState, "joint_states", recorded_qos(reliable))
+        self.pub_truth = self.create_publisher(JointState, "ground_truth", recorded_qos(reliable))
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
         self.pub_clock = (
             self.create_publisher(ClockMsg, "/clock", CLOCK_QOS) if self.timing == LOCKSTEP else None

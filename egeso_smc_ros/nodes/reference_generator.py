@@ -34,7 +34,7 @@ from .common import (
     diagnostic_array,
     diagnostic_stamp,
     joint_state,
-    loop_qos,
+    recorded_qos,
     run_node,
     stamp_ns,
     steady_clock,
@@ -71,10 +71,8 @@ class ReferenceGenerator(Node):
             "disturbance_profile",
         )
         reliable = self.timing == LOCKSTEP
-        # Kept for late joiners in lockstep, so that a recorder that matches late misses nothing.
-        qos = loop_qos(reliable, depth=100 if reliable else 5, keep_for_late_joiners=reliable)
-        self.pub_setpoint = self.create_publisher(JointState, "setpoint", qos)
-        self.pub_disturbance = self.create_publisher(JointState, "disturbance", qos)
+        self.pub_setpoint = self.create_publisher(JointState, "setpoint", recorded_qos(reliable))
+        self.pub_disturbance = self.create_publisher(JointState, "disturbance", recorded_qos(reliable))
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
         self.samples = 0
         self.last_ns = -1
