@@ -60,7 +60,7 @@ from scipy.integrate import solve_ivp, trapezoid
 
 from egeso_smc_ros.core.affine_rk4 import affine_engine_problem
 from egeso_smc_ros.core.scenario import load_scenario
-from egeso_smc_ros.core.simulation import ClosedLoop, simulate
+from egeso_smc_ros.core.simulation import ClosedLoop, continuous_closed_loop, simulate
 
 SCENARIO = "slfm"
 IAE_TOLERANCE = 1e-4
@@ -84,29 +84,15 @@ RHS = Callable[[float, np.ndarray], np.ndarray]
 def closed_loop_rhs(loop: ClosedLoop) -> tuple[RHS, np.ndarray]:
     """The continuous-mode derivative of ``simulate`` and the initial stacked state X(0).
 
-    Mirrors the generic loop of ``simulate(mode="continuous")`` line for line, on the loop's own
-    plant, observer and controller objects; resets the controller (latches sigma(0)) as
-    ``simulate`` does.
+    It is the generic engine's own derivative (``continuous_closed_loop``), on the loop's
+    plant, observer and controller objects; it resets the controller (latches sigma(0)).
     """
-    plant, observer, controller = loop.plant, loop.observer, loop.controller
-    n, nz = plant.n, observer.n
-    x0, z0 = loop.initial_states()
-    zeta0 = controller.reset(0.0, observer.estimate(z0, plant.output(x0)), loop.setpoint(0.0))
-    nzeta = len(zeta0)
-    C = plant.C[0]
+    evaluate, X0 = continuous_closed_loop(loop)
 
     def rhs(t: float, X: np.ndarray) -> np.ndarray:
-        xs, zs, zetas = X[:n], X[n : n + nz], X[n + nz :]
-        y = float(C @ xs)
-        est = observer.estimate(zs, y)
-        out = controller.output(t, zetas, est, loop.setpoint(t))
-        dX = np.empty(n + nz + nzeta)
-        dX[:n] = plant.derivative(xs, out.u, loop.disturbance(t))
-        dX[n : n + nz] = observer.derivative(zs, out.u, y)
-        dX[n + nz :] = controller.derivative(zetas, est)
-        return dX
+        return evaluate(t, X)[0]
 
-    return rhs, np.concatenate([x0, z0, zeta0])
+    return rhs, X0
 
 
 def python_control_system(loop: ClosedLoop) -> tuple[control.NonlinearIOSystem, np.ndarray]:

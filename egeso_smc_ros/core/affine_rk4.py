@@ -66,6 +66,7 @@ from .controllers import EGESOBC, LESOSMC, AffineLaw, Controller, _SlidingModeCo
 from .errors import ConfigurationError
 from .observer import DERIVATIVE_READINGS, ExtendedStateObserver
 from .plant import INTERNAL_TERMS, InternalDisturbance, LinearPlant, Saturation
+from .result import SimulationResult
 from .sampled import NANOSECONDS, period_ns, sample_time
 from .surface import SlidingSurface
 
@@ -150,25 +151,6 @@ class RK4Tables:
     G: np.ndarray
     stage_rows: tuple[np.ndarray, ...]
     forcing: tuple[np.ndarray, ...]
-
-
-@dataclass
-class AffineTrajectory:
-    """What :func:`simulate_affine` records: the fields of :class:`~.simulation.SimulationResult`."""
-
-    t: np.ndarray
-    x: np.ndarray
-    z: np.ndarray
-    y: np.ndarray
-    r: np.ndarray
-    w: np.ndarray
-    d: np.ndarray
-    u: np.ndarray
-    u_unsaturated: np.ndarray
-    sigma: np.ndarray
-    sigma_star: np.ndarray
-    d_hat_rate: np.ndarray
-    diverged_at: float | None
 
 
 def _overridden(obj: object, base: type, name: str) -> bool:
@@ -493,7 +475,7 @@ def _stage_constants(
 
 def simulate_affine(
     loop: ClosedLoop, steps: int, dt: float, X0: np.ndarray, divergence_bound: float
-) -> AffineTrajectory:
+) -> SimulationResult:
     """Classical RK4 of the continuous closed loop, ``steps`` steps of ``dt``, by projections.
 
     The same RK4 as the per-stage loop of :func:`~.simulation.simulate`: same stages, stage
@@ -665,13 +647,16 @@ def _trajectory(
     r: np.ndarray,
     w: np.ndarray,
     diverged_at: float | None,
-) -> AffineTrajectory:
+) -> SimulationResult:
     """The recorded fields from the rows [u, e | X | ...], computed vectorised."""
     n, ng, N = sys.n, sys.ng, sys.N
     X = R[:, 8 : 8 + N]
     y = X[:, :n] @ loop.plant.C[0]
     sigma = X @ sys.S + sys.s_r * r if sys.S is not None else np.full(len(t), np.nan)
-    return AffineTrajectory(
+    return SimulationResult(
+        mode="continuous",
+        controller=loop.controller.name,
+        n=n,
         t=t.copy(),
         x=X[:, :n].copy(),
         z=X[:, n : n + ng].copy(),

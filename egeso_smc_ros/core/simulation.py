@@ -13,7 +13,8 @@ A trajectory that leaves the finite range stops the run; the result records when
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -21,10 +22,10 @@ from .affine_rk4 import affine_engine_problem, simulate_affine
 from .controllers import Controller, ControlOutput
 from .errors import ConfigurationError
 from .integrators import rk4_step  # noqa: F401  (re-exported: simulation.rk4_step)
-from .metrics import overshoot, performance_indices, settling_time
 from .observer import Estimate, ExtendedStateObserver
 from .plant import LinearPlant
 from .profiles import Constant, Profile
+from .result import SimulationResult
 from .sampled import SampledController, SampledObserver, SampledPlant, sample_time
 
 SIMULATION_MODES = ("continuous", "sampled")
@@ -66,66 +67,6 @@ class ClosedLoop:
         if not np.all(np.isfinite(x0)):
             raise ConfigurationError("initial_state: contains non-finite entries")
         return x0, self.observer.initial_state(self.x_hat0, self.plant.output(x0))
-
-
-@dataclass
-class SimulationResult:
-    """Recorded trajectory, one row per sample instant t_k = k dt."""
-
-    t: np.ndarray
-    x: np.ndarray
-    z: np.ndarray
-    y: np.ndarray
-    r: np.ndarray
-    w: np.ndarray
-    d: np.ndarray
-    u: np.ndarray
-    u_unsaturated: np.ndarray
-    sigma: np.ndarray
-    sigma_star: np.ndarray
-    d_hat_rate: np.ndarray
-    mode: str
-    controller: str
-    n: int
-    diverged_at: float | None = None
-
-    @property
-    def e(self) -> np.ndarray:
-        """Tracking error e = y - r."""
-        return self.y - self.r
-
-    @property
-    def x_hat(self) -> np.ndarray:
-        return self.z[:, : self.n]
-
-    @property
-    def d_hat(self) -> np.ndarray:
-        return self.z[:, self.n]
-
-    @property
-    def saturated(self) -> np.ndarray:
-        return self.u != self.u_unsaturated
-
-    def indices(self) -> dict[str, float]:
-        """IAE, ISE, ITAE, ITSE and control ITAE (see :mod:`.metrics`)."""
-        return performance_indices(self.t, self.e, self.u)
-
-    def summary(self, transient_end: float | None = None) -> dict[str, float]:
-        """Indices plus overshoot [%], 2 % settling time [s], peak |u| and peak |x2|.
-
-        Overshoot and settling time are taken over [0, ``transient_end``) (default: the whole
-        run), so that a later disturbance does not count as overshoot of the step.
-        """
-        out = self.indices()
-        mask = self.t < transient_end if transient_end is not None else np.ones_like(self.t, bool)
-        r_final = float(self.r[mask][-1])
-        y0 = float(self.y[0])
-        out["overshoot_percent"] = overshoot(self.t[mask], self.y[mask], r_final, y0)
-        out["settling_time_s"] = settling_time(self.t[mask], self.y[mask], r_final, y0)
-        out["peak_abs_u"] = float(np.max(np.abs(self.u)))
-        if self.n >= 2:
-            out["peak_abs_x2"] = float(np.max(np.abs(self.x[:, 1])))
-        return out
 
 
 class _Recorder:
@@ -187,6 +128,35 @@ def _diverged(*arrays: np.ndarray) -> bool:
     return False
 
 
+def continuous_closed_loop(
+    loop: ClosedLoop,
+) -> tuple[Callable[[float, np.ndarray], tuple[np.ndarray, ControlOutput, Estimate, float]], np.ndarray]:
+    """The continuous-mode closed loop as one ODE over X = [x, x_g, zeta].
+
+    Returns ``evaluate(t, X) -> (X', control output, estimate, y)`` and X(0). Starts the
+    controller (latching sigma(0) for reaching-phase elimination), so call it once per run.
+    """
+    plant, observer, controller = loop.plant, loop.observer, loop.controller
+    n, nz = plant.n, observer.n
+    x, z = loop.initial_states()
+    zeta = controller.reset(0.0, observer.estimate(z, plant.output(x)), loop.setpoint(0.0))
+    nzeta = len(zeta)
+    C = plant.C[0]
+
+    def evaluate(t: float, X: np.ndarray) -> tuple[np.ndarray, ControlOutput, Estimate, float]:
+        xs, zs, zetas = X[:n], X[n : n + nz], X[n + nz :]
+        y = float(C @ xs)
+        est = observer.estimate(zs, y)
+        out = controller.output(t, zetas, est, loop.setpoint(t))
+        dX = np.empty(n + nz + nzeta)
+        dX[:n] = plant.derivative(xs, out.u, loop.disturbance(t))
+        dX[n : n + nz] = observer.derivative(zs, out.u, y)
+        dX[n + nz :] = controller.derivative(zetas, est)
+        return dX, out, est, y
+
+    return evaluate, np.concatenate([x, z, zeta])
+
+
 def simulate(
     loop: ClosedLoop,
     horizon: float,
@@ -234,34 +204,18 @@ def simulate(
     steps = round(horizon / dt)
     plant, observer, controller = loop.plant, loop.observer, loop.controller
     n, nz = plant.n, observer.n
-    x, z = loop.initial_states()
     rec = _Recorder(steps + 1, n, nz)
     diverged_at: float | None = None
-    C = plant.C[0]
 
     if mode == "continuous":
-        zeta = controller.reset(0.0, observer.estimate(z, plant.output(x)), loop.setpoint(0.0))
-        nzeta = len(zeta)
+        evaluate, X0 = continuous_closed_loop(loop)
         if engine == "affine" or (engine == "auto" and affine_engine_problem(loop) is None):
-            traj = simulate_affine(loop, steps, dt, np.concatenate([x, z, zeta]), DIVERGENCE_BOUND)
-            recorded = {f.name: getattr(traj, f.name) for f in fields(traj)}
-            return SimulationResult(**recorded, mode=mode, controller=controller.name, n=n)
-
-        def evaluate(t: float, X: np.ndarray) -> tuple[np.ndarray, ControlOutput, Estimate, float]:
-            xs, zs, zetas = X[:n], X[n : n + nz], X[n + nz :]
-            y = float(C @ xs)
-            est = observer.estimate(zs, y)
-            out = controller.output(t, zetas, est, loop.setpoint(t))
-            dX = np.empty(n + nz + nzeta)
-            dX[:n] = plant.derivative(xs, out.u, loop.disturbance(t))
-            dX[n : n + nz] = observer.derivative(zs, out.u, y)
-            dX[n + nz :] = controller.derivative(zetas, est)
-            return dX, out, est, y
+            return simulate_affine(loop, steps, dt, X0, DIVERGENCE_BOUND)
 
         def f(t: float, X: np.ndarray) -> np.ndarray:
             return evaluate(t, X)[0]
 
-        X = np.concatenate([x, z, zeta])
+        X = X0
         # Past a divergence (e.g. exp(x1) beyond the float range, long before the bound) a step
         # yields inf or nan; that is silent here and the check at the next sample stops the run.
         with np.errstate(over="ignore", invalid="ignore"):
@@ -282,7 +236,7 @@ def simulate(
                 k4 = f(t + h, X + h * k3)
                 X = X + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
     else:
-        sampled_plant = SampledPlant(plant, x, plant_substeps)
+        sampled_plant = SampledPlant(plant, loop.initial_states()[0], plant_substeps)
         sampled_observer = SampledObserver(observer, loop.x_hat0, dt)
         sampled_controller = SampledController(controller, dt)
         u = 0.0
