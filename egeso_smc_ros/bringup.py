@@ -21,8 +21,10 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -108,8 +110,9 @@ def _overlay(folder: Path, scenario: str, controller: str, timing: str, duration
     return path
 
 
-def _monitor(record: LoopRecord, timing: str, context: object):
-    """A node that records ground truth, set points, commands and the simulator's status."""
+def _monitor(record: LoopRecord, timing: str, context: object) -> tuple[Any, Callable[[], bool]]:
+    """A node that records ground truth, set points, commands and the simulator's status, and
+    the function that arms it (see ``arm``)."""
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
@@ -154,8 +157,7 @@ def _monitor(record: LoopRecord, timing: str, context: object):
             record.armed = True
         return record.armed
 
-    node.arm = arm  # type: ignore[attr-defined]
-    return node
+    return node, arm
 
 
 def _assemble(
@@ -269,7 +271,7 @@ def run_closed_loop(
         monitor = None
         procs: dict[str, subprocess.Popen[bytes]] = {}
         try:
-            monitor = _monitor(record, timing, context)
+            monitor, arm = _monitor(record, timing, context)
             for name in NODES:
                 args = [sys.executable, "-m", f"egeso_smc_ros.nodes.{name}", "--ros-args"]
                 for f in [*files, str(overlay)]:
@@ -278,7 +280,7 @@ def run_closed_loop(
                     procs[name] = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT)
             executor = LoopExecutor(monitor, wake_period=0.05)
             deadline = time.monotonic() + timeout
-            _spin_until(executor, monitor, record, procs, deadline, logs, timing)
+            _spin_until(executor, arm, record, procs, deadline, logs, timing)
         finally:
             exit_codes = _stop(procs)
             if monitor is not None:
@@ -287,14 +289,22 @@ def run_closed_loop(
     return _assemble(record, scenario, exit_codes, timing)
 
 
-def _spin_until(executor, monitor, record, procs, deadline, logs, timing) -> None:
+def _spin_until(
+    executor: Any,
+    arm: Callable[[], bool],
+    record: LoopRecord,
+    procs: dict[str, subprocess.Popen[bytes]],
+    deadline: float,
+    logs: Path,
+    timing: str,
+) -> None:
     """Spin the monitor until the simulator says the run is complete; CPU use of each node
     between the first sample and the end goes into ``record.cpu_percent``."""
     from rclpy.executors import ExternalShutdownException
 
     cpu_start: dict[str, float] = {}
     while not record.finished:
-        monitor.arm()
+        arm()
         if not cpu_start and record.first_wall is not None:
             cpu_start = {name: cpu_seconds(p.pid) for name, p in procs.items()}
         try:
