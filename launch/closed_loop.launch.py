@@ -4,11 +4,12 @@
         timing:=lockstep duration:=14.0 namespace:=arm1
 
 Same nodes and the same parameter file (config/ros/<scenario>.yaml) as
-`python -m egeso_smc_ros.bringup`; the launch arguments override its shared entries.
+`python -m egeso_smc_ros.bringup`; the launch arguments override its shared entries, and
+`params_file:=FILE` replaces the file.
 """
 
 from launch.actions import DeclareLaunchArgument
-from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
+from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 from launch_ros.substitutions import FindPackageShare
@@ -19,12 +20,9 @@ NODES = ("plant_simulator", "observer", "controller", "reference_generator")
 
 
 def generate_launch_description() -> LaunchDescription:
-    scenario = LaunchConfiguration("scenario")
-    params_file = PathJoinSubstitution(
-        [FindPackageShare("egeso_smc_ros"), "config", "ros", [scenario, ".yaml"]]
-    )
+    params_file = LaunchConfiguration("params_file")
     shared = {
-        "scenario": scenario,
+        "scenario": LaunchConfiguration("scenario"),
         "controller": LaunchConfiguration("controller"),
         "timing": LaunchConfiguration("timing"),
     }
@@ -50,6 +48,17 @@ def generate_launch_description() -> LaunchDescription:
                 "scenario",
                 default_value="slfm",
                 description="slfm, example1 or example2 (config/ros/<scenario>.yaml)",
+            ),
+            DeclareLaunchArgument(
+                "params_file",
+                # Concatenated substitutions: share/egeso_smc_ros/config/ros/<scenario>.yaml
+                default_value=[
+                    FindPackageShare("egeso_smc_ros"),
+                    "/config/ros/",
+                    LaunchConfiguration("scenario"),
+                    ".yaml",
+                ],
+                description="ROS parameter file of the four nodes",
             ),
             DeclareLaunchArgument(
                 "controller", default_value="proposed", description="proposed, gesobc, egesobc or lesosmc"
