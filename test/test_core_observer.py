@@ -18,8 +18,8 @@ import pytest
 
 from egeso_smc_ros.core import plant as plants
 from egeso_smc_ros.core.errors import ConfigurationError
+from egeso_smc_ros.core.integrators import rk4_step
 from egeso_smc_ros.core.observer import Estimate, ExtendedStateObserver, extended_matrices
-from egeso_smc_ros.core.simulation import rk4_step
 
 
 def test_extended_matrices_example1_kd1() -> None:

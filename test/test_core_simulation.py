@@ -28,10 +28,11 @@ import scipy.linalg
 from egeso_smc_ros.core import plant as plants
 from egeso_smc_ros.core.controllers import GESOBC
 from egeso_smc_ros.core.errors import ConfigurationError
+from egeso_smc_ros.core.integrators import rk4_step
 from egeso_smc_ros.core.observer import ExtendedStateObserver
 from egeso_smc_ros.core.profiles import Constant, ExpTransient, Step
 from egeso_smc_ros.core.scenario import load_scenario
-from egeso_smc_ros.core.simulation import ClosedLoop, SimulationResult, rk4_step, simulate
+from egeso_smc_ros.core.simulation import ClosedLoop, SimulationResult, simulate
 
 M_OSC = np.array([[0.0, 1.0], [-4.0, -0.4]])  # lightly damped oscillator
 

@@ -21,7 +21,6 @@ import numpy as np
 from .affine_rk4 import affine_engine_problem, simulate_affine
 from .controllers import Controller, ControlOutput
 from .errors import ConfigurationError
-from .integrators import rk4_step  # noqa: F401  (re-exported: simulation.rk4_step)
 from .observer import Estimate, ExtendedStateObserver
 from .plant import LinearPlant
 from .profiles import Constant, Profile
