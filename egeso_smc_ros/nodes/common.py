@@ -29,6 +29,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import JointState
 
 from ..core.errors import ConfigurationError, DesignError
+from ..core.plant import SLFM_STATE_NAMES
 from ..core.sampled import NANOSECONDS
 from ..core.scenario import Scenario, load_scenario
 from .executor import LoopExecutor
@@ -194,6 +195,13 @@ def declare_bool(node: Node, name: str, default: bool, description: str) -> bool
     if not isinstance(value, bool):
         raise ConfigurationError(f"parameter {name}: expected true or false, got {value!r}")
     return value
+
+
+def declare_output_joint(node: Node, plant_state_names: tuple[str, ...], description: str) -> str:
+    """The ``output_joint`` parameter: the joint that carries y (and r); ``servo`` (theta) for
+    the SLFM, ``y`` for the numerical examples."""
+    default = "servo" if plant_state_names == SLFM_STATE_NAMES else "y"
+    return declare_string(node, "output_joint", default, description)
 
 
 def declare_loop_parameters(node: Node) -> tuple[Scenario, str, str, float]:

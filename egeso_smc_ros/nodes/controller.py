@@ -37,6 +37,7 @@ from .common import (
     ThrottledLog,
     check_float,
     declare_loop_parameters,
+    declare_output_joint,
     declare_string,
     diagnostic_array,
     diagnostic_stamp,
@@ -75,8 +76,7 @@ class ControllerNode(Node):
         self.scenario, self.key, self.timing, self.dt = declare_loop_parameters(self)
         self.spec = self.scenario.controller_spec(self.key)
         plant = self.scenario.plant
-        default_joint = "servo" if plant.state_names[0] == "theta" else "y"
-        self.output_joint = declare_string(self, "output_joint", default_joint, "joint name of y and r")
+        self.output_joint = declare_output_joint(self, plant.state_names, "joint name of y and r")
         self.input_joint = declare_string(self, "input_joint", "motor", "joint name of the voltage command")
         self.gains = self.declare_gains()
         observer, controller, _ = build_controller(plant, self.scenario.saturation, self.spec)

@@ -25,7 +25,7 @@ from .common import (
     ThrottledLog,
     declare_float,
     declare_loop_parameters,
-    declare_string,
+    declare_output_joint,
     diagnostic_array,
     diagnostic_stamp,
     joint_state,
@@ -51,8 +51,7 @@ class ObserverNode(Node):
         self.scenario, self.key, self.timing, self.dt = declare_loop_parameters(self)
         loop = self.scenario.build_loop(self.key)
         plant = self.scenario.plant
-        default_joint = "servo" if plant.state_names[0] == "theta" else "y"
-        self.output_joint = declare_string(self, "output_joint", default_joint, "joint name of y")
+        self.output_joint = declare_output_joint(self, plant.state_names, "joint name of y")
         self.innovation_limit = declare_float(
             self,
             "innovation_limit",

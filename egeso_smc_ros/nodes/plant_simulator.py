@@ -32,10 +32,12 @@ from .common import (
     OK,
     WARN,
     RollingStats,
+    SampleStats,
     ThrottledLog,
     declare_bool,
     declare_float,
     declare_loop_parameters,
+    declare_output_joint,
     declare_string,
     diagnostic_array,
     diagnostic_stamp,
@@ -85,8 +87,7 @@ class PlantSimulator(Node):
         substeps = int(
             declare_float(self, "plant_substeps", 1, 1, 1000, "RK4 steps per sample", read_only=True)
         )
-        default_joint = "servo" if plant.state_names == SLFM_STATE_NAMES else "y"
-        self.output_joint = declare_string(self, "output_joint", default_joint, "joint name of y")
+        self.output_joint = declare_output_joint(self, plant.state_names, "joint name of y")
         self.input_joint = declare_string(self, "input_joint", "motor", "joint name of the voltage command")
         self.use_disturbance = declare_bool(
             self, "use_disturbance_topic", True, "take the external disturbance w from the disturbance topic"
@@ -134,14 +135,13 @@ class PlantSimulator(Node):
         self.start_ns = 0
         self.started = False
         self.finished = False
-        self.steps = 0
         self.missed = 0
         self.timeouts = 0
         self.saturated = False
         self.latency = RollingStats(200_000)
         self.faults: list[str] = []
         self._next_tick = 0.0
-        self._rate_mark = (time.monotonic(), 0)
+        self.stats = SampleStats()  # one entry per step: rate and RK4 time
         steady = steady_clock()
         self.create_timer(1.0, self.publish_diagnostics, clock=steady)
         if self.timing == LOCKSTEP:
@@ -181,9 +181,10 @@ class PlantSimulator(Node):
         """Apply u (saturated, finite) over one period and move to the next sample."""
         self.saturated = u != self.saturation(u)
         self.u_applied = self.saturation(u)
+        start = time.perf_counter()
         self.sim.step(self.u_applied, self.w, self.dt)
+        self.stats.add(time.perf_counter() - start)
         self.k += 1
-        self.steps += 1
         if not np.all(np.isfinite(self.sim.x)):
             self.fault("plant state left the finite range: simulation stopped")
 
@@ -285,7 +286,7 @@ class PlantSimulator(Node):
 
     def finish(self) -> None:
         self.finished = True
-        self.get_logger().info(f"run complete: {self.steps} steps")
+        self.get_logger().info(f"run complete: {self.k} steps")
         self.publish_diagnostics()
 
     # ------------------------------------------------------------ real time
@@ -310,7 +311,7 @@ class PlantSimulator(Node):
         if self.command_for_sample is not None and now - self.last_command_wall <= self.command_timeout:
             u = self.command_for_sample
         else:
-            if self.command_for_sample is not None or self.steps > 0:
+            if self.command_for_sample is not None or self.k > 0:
                 self.log.warn(
                     "timeout", f"command timeout ({self.command_timeout * 1e3:.0f} ms): holding 0 V"
                 )
@@ -328,7 +329,7 @@ class PlantSimulator(Node):
 
     # ------------------------------------------------------------ diagnostics
     def publish_diagnostics(self) -> None:
-        holding_zero = self.timing != LOCKSTEP and self.command_for_sample is None and self.steps > 0
+        holding_zero = self.timing != LOCKSTEP and self.command_for_sample is None and self.k > 0
         level = ERROR if self.faults else WARN if holding_zero else OK
         message = (
             "; ".join(self.faults)
@@ -337,13 +338,10 @@ class PlantSimulator(Node):
                 "command timeout: holding 0 V" if holding_zero else "finished" if self.finished else "running"
             )
         )
-        now = time.monotonic()
-        rate = (self.steps - self._rate_mark[1]) / max(now - self._rate_mark[0], 1e-9)
-        self._rate_mark = (now, self.steps)
         values = {
             "timing": self.timing,
-            "rate_hz": rate,
-            "steps": self.steps,
+            "rate_hz": self.stats.report()["rate_hz"],
+            "steps": self.k,
             "sim_time_s": self.k * self.dt,
             "missed_periods": self.missed,
             "command_timeouts": self.timeouts,

@@ -30,6 +30,7 @@ from .common import (
     OK,
     declare_float,
     declare_loop_parameters,
+    declare_output_joint,
     declare_string,
     diagnostic_array,
     diagnostic_stamp,
@@ -58,8 +59,9 @@ class ReferenceGenerator(Node):
     def __init__(self) -> None:
         super().__init__("reference_generator")
         self.scenario, _, self.timing, self.dt = declare_loop_parameters(self)
-        default_joint = "servo" if self.scenario.plant.state_names[0] == "theta" else "y"
-        self.output_joint = declare_string(self, "output_joint", default_joint, "joint name of y and r")
+        self.output_joint = declare_output_joint(
+            self, self.scenario.plant.state_names, "joint name of y and r"
+        )
         self.setpoint = profile_parameter(
             declare_string(self, "setpoint_profile", "", "YAML profile of r(t); empty = the scenario's"),
             self.scenario.setpoint_spec,
