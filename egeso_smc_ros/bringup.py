@@ -177,15 +177,11 @@ def _assemble(
     x = truth[:, :n]
     applied = truth[1:, n + 2]  # u_prev of sample k+1 = u applied over [t_k, t_k+1)
     if timing == "lockstep":
-        if stamps[-1] not in record.command:
-            raise RuntimeError("bringup: the command answering the last sample was not recorded")
-        last = record.command[stamps[-1]]
-    else:
-        last = applied[-1]  # real time: the last command is never applied; hold the one before
-    u = np.append(applied, last)
-    if timing == "lockstep":
+        # complete() above guarantees the last command and every set point are here.
+        u = np.append(applied, record.command[stamps[-1]])
         r = np.array([record.setpoint.get(s, np.nan) for s in stamps])
     else:
+        u = np.append(applied, applied[-1])  # the last command is never applied; hold the one before
         # Real time: the controller holds the latest set point, so do the same here.
         sp_stamps = np.array(sorted(record.setpoint), dtype=np.int64)
         sp_values = np.array([record.setpoint[s] for s in sp_stamps])
