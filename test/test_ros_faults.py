@@ -532,8 +532,13 @@ def test_controller_parameter_refusal(probe: Probe, tmp_path: Path) -> None:
     try:
         procs.start_all()
         probe.spin_until(lambda: controller_samples() > 100, 60.0, "the controller controlling", procs)
-        graph = probe.node.get_node_names_and_namespaces()
-        assert ("controller", "/") in graph, graph
+        # Node names travel by their own discovery channel and can trail the first samples.
+        probe.spin_until(
+            lambda: ("controller", "/") in probe.node.get_node_names_and_namespaces(),
+            20.0,
+            "/controller in the ROS graph",
+            procs,
+        )
         for client in (set_client, atomic_client, get_client):
             assert client.wait_for_service(timeout_sec=10.0), client.srv_name
         c0 = [5.0, -24.3847, 1.0, -0.2]
