@@ -33,6 +33,7 @@ setup(
             "observer = egeso_smc_ros.nodes.observer:main",
             "controller = egeso_smc_ros.nodes.controller:main",
             "reference_generator = egeso_smc_ros.nodes.reference_generator:main",
+            "recorder = egeso_smc_ros.nodes.recorder:main",
         ],
     },
 )

@@ -120,7 +120,7 @@ def _monitor(record: LoopRecord, timing: str, context: object) -> tuple[Any, Cal
     from .nodes.common import DIAGNOSTICS_QOS, LOCKSTEP, recorded_qos, stamp_ns
 
     node = Node("bringup_monitor", context=context, start_parameter_services=False)
-    qos = recorded_qos(timing == LOCKSTEP)
+    qos = recorded_qos()
 
     def on_truth(msg: JointState) -> None:
         record.truth[stamp_ns(msg.header.stamp)] = np.array(msg.position, dtype=float)

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import os
+import signal
 import sys
 import time
 from collections import deque
@@ -26,6 +27,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
 from ..core.errors import ConfigurationError, DesignError
@@ -71,22 +73,48 @@ def loop_qos(reliable: bool, depth: int = 10, keep_for_late_joiners: bool = Fals
     )
 
 
-#: How far (in samples) a recorder may lag behind a lockstep loop without losing a message.
+#: How far (in samples) a recorder may lag behind the loop without losing a message.
 RECORDER_LAG = 10_000
 
 
-def recorded_qos(reliable: bool) -> QoSProfile:
-    """QoS of published topics a recorder must get completely: in lockstep reliable, transient
-    local and a deep history, so that neither a recorder whose match completes late nor one that
-    falls behind for a while loses a sample (the loop never waits for it); in real time like the
-    loop topics."""
-    if not reliable:
-        return loop_qos(False, depth=5)
+def recorded_qos() -> QoSProfile:
+    """QoS of every *publisher* of a topic a recorder must get completely, in both timings:
+    reliable, transient local and a deep history, so that neither a recorder whose match
+    completes late nor one that falls behind for a while loses a sample. The loop never waits for
+    it: a keep-last writer does not block, and the loop's own subscriptions (``loop_qos``, best
+    effort in real time) are served as they ask."""
     return loop_qos(True, depth=RECORDER_LAG, keep_for_late_joiners=True)
 
 
-DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+class RecordedPublisher:
+    """A publisher with :func:`recorded_qos` that counts what it sent.
+
+    The counts go to /diagnostics (``published <topic>``) so that a bag can be checked for loss
+    against the publishers' own word.
+    """
+
+    def __init__(self, node: Node, msg_type: Any, topic: str, qos: QoSProfile | None = None) -> None:
+        self.publisher = node.create_publisher(msg_type, topic, qos or recorded_qos())
+        self.topic = topic
+        self.count = 0
+
+    def publish(self, msg: Any) -> None:
+        self.publisher.publish(msg)
+        self.count += 1
+
+    def get_subscription_count(self) -> int:
+        return self.publisher.get_subscription_count()
+
+
+def published_counts(*publishers: RecordedPublisher) -> dict[str, int]:
+    """Diagnostic values ``published <topic>`` of the given publishers."""
+    return {f"published {p.topic}": p.count for p in publishers}
+
+
+DIAGNOSTICS_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+#: /clock subscriptions; the simulator publishes with :data:`CLOCK_PUBLISHER_QOS` (deep, for recorders).
 CLOCK_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+CLOCK_PUBLISHER_QOS = QoSProfile(depth=RECORDER_LAG, reliability=ReliabilityPolicy.RELIABLE)
 
 
 # ---------------------------------------------------------------- messages
@@ -310,13 +338,19 @@ OK, WARN, ERROR = DiagnosticStatus.OK[0], DiagnosticStatus.WARN[0], DiagnosticSt
 
 
 # ---------------------------------------------------------------- main
-def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
+def run_node(
+    factory: Callable[[], Node], args: list[str] | None = None, finish_on_signal: bool = False
+) -> int:
     """Start one node, spin it until SIGINT/SIGTERM, shut down without a traceback.
 
     A configuration or design error, or a parameter value rclpy refuses, stops the node with one
     line naming the culprit and exit status 2 (no output was ever sent, so the actuator stays at
     its safe 0 V). After a clean shutdown the process exits at once (``os._exit``): interpreter
     and DDS teardown otherwise take up to a second more, and a node must stop within 2 s.
+
+    ``finish_on_signal``: SIGINT/SIGTERM do not shut the context down at once; the spin stops and
+    the node's ``finish(executor)`` runs with the context still up (the recorder takes what its
+    subscriptions still hold before it closes the bag).
     """
     argv = args if args is not None else sys.argv
     user_args = argv[1 : argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
@@ -328,8 +362,14 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
         return 0
     # rcl logs its own line for a bad params file; ours below names the file once.
     rclpy.logging.set_logger_level("rcl", rclpy.logging.LoggingSeverity.FATAL)
+    stop_requested: list[int] = []
     try:
-        rclpy.init(args=argv)
+        if finish_on_signal:
+            rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(sig, lambda signum, _frame: stop_requested.append(signum))
+        else:
+            rclpy.init(args=argv)
     except RCLError as exc:
         print(f"[egeso_smc_ros] cannot start: {str(exc).splitlines()[0]}", file=sys.stderr)
         return _exit(2)
@@ -338,7 +378,13 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     code = 0
     try:
         node = factory()
-        LoopExecutor(node).spin()
+        executor = LoopExecutor(node)
+        if finish_on_signal:
+            while not stop_requested and node.context.ok():
+                executor.spin_once()
+            node.finish(executor)  # type: ignore[attr-defined]
+        else:
+            executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ConfigurationError, DesignError) as exc:

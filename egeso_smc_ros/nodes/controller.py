@@ -33,6 +33,7 @@ from .common import (
     LOCKSTEP,
     OK,
     WARN,
+    RecordedPublisher,
     SampleStats,
     ThrottledLog,
     check_float,
@@ -44,8 +45,8 @@ from .common import (
     float_descriptor,
     joint_state,
     loop_qos,
+    published_counts,
     read_joint_state,
-    recorded_qos,
     run_node,
     stamp_ns,
     steady_clock,
@@ -86,8 +87,8 @@ class ControllerNode(Node):
         self.n = plant.n
         reliable = self.timing == LOCKSTEP
         qos = loop_qos(reliable, depth=100 if reliable else 5)
-        self.pub_command = self.create_publisher(JointState, "command", recorded_qos(reliable))
-        self.pub_state = self.create_publisher(JointState, "controller_state", recorded_qos(reliable))
+        self.pub_command = RecordedPublisher(self, JointState, "command")
+        self.pub_state = RecordedPublisher(self, JointState, "controller_state")
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
         self.create_subscription(JointState, "estimate", self.on_estimate, qos)
         self.create_subscription(JointState, "setpoint", self.on_setpoint, qos)
@@ -236,6 +237,7 @@ class ControllerNode(Node):
         values = {
             "controller": self.key,
             **self.stats.report(),
+            **published_counts(self.pub_command, self.pub_state),
             "saturation_active": self.saturated,
             "sigma": self.sigma,
             "dropped_messages": sum(self.log.counts.values()),

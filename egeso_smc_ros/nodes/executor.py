@@ -62,8 +62,9 @@ class LoopExecutor:
         now = (sum(1 for _ in node.subscriptions), sum(1 for _ in node.timers), sum(1 for _ in node.services))
         return now != (len(self.subs), len(self.timers), len(self.services))
 
-    def spin_once(self) -> None:
-        """Wait up to the wake period and run everything that became ready."""
+    def spin_once(self, timeout: float | None = None) -> int:
+        """Wait up to ``timeout`` (default: the wake period), run everything that became ready
+        and return how many entities were ready."""
         if not hasattr(self, "wait_set"):
             self._prepare()
         elif self._entities_changed():  # e.g. a subscription created after the first spin
@@ -81,22 +82,26 @@ class LoopExecutor:
             wait_set.add_guard_condition(g.handle)
         for w in self.waitables:
             w.add_to_wait_set(wait_set)
-        wait_set.wait(self.wake_ns)
+        wait_set.wait(self.wake_ns if timeout is None else int(timeout * 1e9))
         if not self.context.ok():
-            return
+            return 0
         try:
-            self._dispatch(wait_set)
+            return self._dispatch(wait_set)
         except (RuntimeError, InvalidHandle):
             if self.context.ok():
                 raise
             # A signal shut the context down between wait and take: nothing left to do.
+            return 0
 
-    def _dispatch(self, wait_set: WaitSet) -> None:
+    def _dispatch(self, wait_set: WaitSet) -> int:
+        ready = 0
         for ptr in wait_set.get_ready_entities("timer"):
+            ready += 1
             timer = self.timer_of[ptr]
             timer.handle.call_timer()
             timer.callback()
         for ptr in wait_set.get_ready_entities("subscription"):
+            ready += 1
             sub = self.sub_of[ptr]
             taken = sub.handle.take_message(sub.msg_type, sub.raw)
             if taken is not None:
@@ -108,7 +113,9 @@ class LoopExecutor:
                 srv.send_response(srv.callback(request, srv.srv_type.Response()), header)
         for w in self.waitables:
             if w.is_ready(wait_set):
+                ready += 1
                 _run(w.execute(w.take_data()))
+        return ready
 
     def spin(self) -> None:
         """Spin until the context shuts down (SIGINT, SIGTERM or rclpy.shutdown)."""

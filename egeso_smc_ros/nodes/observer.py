@@ -21,6 +21,7 @@ from .common import (
     LOCKSTEP,
     OK,
     WARN,
+    RecordedPublisher,
     SampleStats,
     ThrottledLog,
     declare_float,
@@ -30,6 +31,7 @@ from .common import (
     diagnostic_stamp,
     joint_state,
     loop_qos,
+    published_counts,
     read_joint_state,
     run_node,
     stamp_ns,
@@ -65,7 +67,7 @@ class ObserverNode(Node):
         self.names = estimate_names(plant.state_names, loop.observer.k_d)
         reliable = self.timing == LOCKSTEP
         qos = loop_qos(reliable, depth=100 if reliable else 5)
-        self.pub_estimate = self.create_publisher(JointState, "estimate", qos)
+        self.pub_estimate = RecordedPublisher(self, JointState, "estimate")
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
         self.create_subscription(JointState, "measurement", self.on_measurement, qos)
         self.log = ThrottledLog(self)
@@ -121,6 +123,7 @@ class ObserverNode(Node):
             "controller": self.key,
             **self.stats.report(),
             "innovation": self.innovation,
+            **published_counts(self.pub_estimate),
             "dropped_messages": sum(self.log.counts.values()),
         }
         self.pub_diag.publish(

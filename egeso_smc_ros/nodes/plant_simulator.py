@@ -25,12 +25,13 @@ from sensor_msgs.msg import JointState
 from ..core.plant import SLFM_STATE_NAMES
 from ..core.sampled import SampledPlant, period_ns
 from .common import (
-    CLOCK_QOS,
+    CLOCK_PUBLISHER_QOS,
     DIAGNOSTICS_QOS,
     ERROR,
     LOCKSTEP,
     OK,
     WARN,
+    RecordedPublisher,
     RollingStats,
     SampleStats,
     ThrottledLog,
@@ -44,8 +45,8 @@ from .common import (
     joint_state,
     loop_qos,
     ns_stamp,
+    published_counts,
     read_joint_state,
-    recorded_qos,
     run_node,
     stamp_ns,
     steady_clock,
@@ -113,13 +114,17 @@ class PlantSimulator(Node):
         self.sim = SampledPlant(plant, self.scenario.x0, substeps)
         reliable = self.timing == LOCKSTEP
         qos = loop_qos(reliable, depth=100 if reliable else 5)
-        self.pub_measurement = self.create_publisher(JointState, "measurement", qos)
-        self.pub_joint_states = self.create_publisher(JointState, "joint_states", recorded_qos(reliable))
-        self.pub_truth = self.create_publisher(JointState, "ground_truth", recorded_qos(reliable))
+        self.pub_measurement = RecordedPublisher(self, JointState, "measurement")
+        self.pub_joint_states = RecordedPublisher(self, JointState, "joint_states")
+        self.pub_truth = RecordedPublisher(self, JointState, "ground_truth")
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
+        lockstep = self.timing == LOCKSTEP
         self.pub_clock = (
-            self.create_publisher(ClockMsg, "/clock", CLOCK_QOS) if self.timing == LOCKSTEP else None
+            RecordedPublisher(self, ClockMsg, "/clock", CLOCK_PUBLISHER_QOS) if lockstep else None
         )
+        self.recorded_publishers = [self.pub_measurement, self.pub_joint_states, self.pub_truth]
+        if self.pub_clock is not None:
+            self.recorded_publishers.append(self.pub_clock)
         self.create_subscription(JointState, "command", self.on_command, qos)
         self.create_subscription(JointState, "disturbance", self.on_disturbance, qos)
         self.log = ThrottledLog(self)
@@ -339,11 +344,13 @@ class PlantSimulator(Node):
             )
         )
         values = {
+            "scenario": self.scenario.name,
             "timing": self.timing,
             "rate_hz": self.stats.report()["rate_hz"],
             "steps": self.k,
             "sim_time_s": self.k * self.dt,
             "missed_periods": self.missed,
+            **published_counts(*self.recorded_publishers),
             "command_timeouts": self.timeouts,
             "latency_p50_s": self.latency.percentile(50),
             "latency_p99_s": self.latency.percentile(99),

@@ -28,6 +28,7 @@ from .common import (
     DIAGNOSTICS_QOS,
     LOCKSTEP,
     OK,
+    RecordedPublisher,
     declare_float,
     declare_loop_parameters,
     declare_output_joint,
@@ -35,7 +36,7 @@ from .common import (
     diagnostic_array,
     diagnostic_stamp,
     joint_state,
-    recorded_qos,
+    published_counts,
     run_node,
     stamp_ns,
     steady_clock,
@@ -72,9 +73,8 @@ class ReferenceGenerator(Node):
             self.scenario.disturbance_spec,
             "disturbance_profile",
         )
-        reliable = self.timing == LOCKSTEP
-        self.pub_setpoint = self.create_publisher(JointState, "setpoint", recorded_qos(reliable))
-        self.pub_disturbance = self.create_publisher(JointState, "disturbance", recorded_qos(reliable))
+        self.pub_setpoint = RecordedPublisher(self, JointState, "setpoint")
+        self.pub_disturbance = RecordedPublisher(self, JointState, "disturbance")
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
         self.samples = 0
         self.last_ns = -1
@@ -116,7 +116,13 @@ class ReferenceGenerator(Node):
         self.publish(self.get_clock().now().nanoseconds, time.monotonic() - self.start)
 
     def publish_diagnostics(self) -> None:
-        values = {"samples": self.samples, "setpoint": self.r, "disturbance": self.w, "timing": self.timing}
+        values = {
+            "samples": self.samples,
+            "setpoint": self.r,
+            "disturbance": self.w,
+            "timing": self.timing,
+            **published_counts(self.pub_setpoint, self.pub_disturbance),
+        }
         self.pub_diag.publish(
             diagnostic_array(
                 diagnostic_stamp(self, self.timing, (self.last_ns if self.last_ns >= 0 else None)),

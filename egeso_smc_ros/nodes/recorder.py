@@ -1,0 +1,192 @@
+"""recorder: writes topics to a rosbag2 bag (version 9, mcap by default), serialized CDR untouched.
+
+Subscribes raw to each topic of ``topics`` (default: everything the closed loop publishes, plus
+/clock and /diagnostics) as soon as a publisher appears, with the type the publishers announce
+(checked: one type per topic, and its RIHS01 hash equal to that of the Jazzy definition stored
+in the bag) and QoS matching what they offer (reliable and transient local where all offer it,
+a deep history). Every ``flush_period`` the data goes to disk as a complete mcap chunk, so a
+recorder killed with SIGKILL leaves a bag readable up to then. SIGINT/SIGTERM: takes what the
+subscriptions still hold, closes the bag (metadata.yaml written) and exits.
+
+Parameters: ``output`` (bag folder; default ``bags/recorder_<date>_<time>``), ``storage``
+(mcap | sqlite3), ``overwrite`` (false: refuse an existing bag), ``topics``, ``flush_period``
+(s), and ``scenario``/``controller``/``timing`` (stored in metadata.yaml's custom_data).
+"""
+
+from __future__ import annotations
+
+import importlib
+import time
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from ..bag import DEFAULT_TOPICS, STORAGES, BagWriter, rosbags_qos
+from .common import (
+    DIAGNOSTICS_QOS,
+    ERROR,
+    OK,
+    RECORDER_LAG,
+    WARN,
+    declare_bool,
+    declare_float,
+    declare_string,
+    diagnostic_array,
+    run_node,
+    steady_clock,
+)
+from .executor import LoopExecutor
+
+
+def message_class(msgtype: str) -> Any:
+    """The Python class of ``pkg/msg/Name``."""
+    package, kind, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{package}.{kind}"), name)
+
+
+class Recorder(Node):
+    """Raw subscriptions into a :class:`~egeso_smc_ros.bag.BagWriter`."""
+
+    def __init__(self) -> None:
+        super().__init__("recorder")
+        output = declare_string(self, "output", "", "bag folder (default: bags/recorder_<date>_<time>)")
+        storage = declare_string(self, "storage", "mcap", "bag storage", tuple(STORAGES))
+        overwrite = declare_bool(self, "overwrite", False, "replace an existing bag at output")
+        self.declare_parameter(
+            "topics",
+            list(DEFAULT_TOPICS),
+            ParameterDescriptor(
+                type=ParameterType.PARAMETER_STRING_ARRAY,
+                description="topics to record (relative names resolve in this node's namespace)",
+                read_only=True,
+            ),
+        )
+        topics = [str(t) for t in self.get_parameter("topics").value]
+        flush_period = declare_float(
+            self, "flush_period", 1.0, 0.05, 60.0, "write a complete chunk to disk this often [s]"
+        )
+        self.finish_timeout = declare_float(
+            self, "finish_timeout", 5.0, 0.1, 600, "on SIGINT/SIGTERM: take pending messages for at most [s]"
+        )
+        metadata = {
+            key: declare_string(self, key, "", f"{key} of the run (stored in the bag's metadata)")
+            for key in ("scenario", "controller", "timing")
+        }
+        path = Path(output or f"bags/recorder_{datetime.now():%Y%m%d_%H%M%S}")
+        self.writer = BagWriter(path, storage, overwrite)
+        for key, value in metadata.items():
+            if value:
+                self.writer.set_metadata(key, value)
+        self.wanted = list(dict.fromkeys(self.resolve_topic_name(t) for t in topics))
+        self.refused: dict[str, str] = {}
+        self.subscribed: set[str] = set()
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
+        clock = steady_clock()
+        self.create_timer(0.1, self.discover, clock=clock)
+        self.create_timer(flush_period, self.writer.flush, clock=clock)
+        self.create_timer(1.0, self.publish_diagnostics, clock=clock)
+        self.get_logger().info(f"recording {len(self.wanted)} topics into {path}")
+
+    # ------------------------------------------------------------ discovery
+    def discover(self) -> None:
+        """Subscribe to each wanted topic once a publisher of it is known."""
+        for topic in self.wanted:
+            if topic in self.subscribed or topic in self.refused:
+                continue
+            infos = self.get_publishers_info_by_topic(topic)
+            if infos:
+                self.subscribe(topic, infos)
+
+    def subscribe(self, topic: str, infos: list[Any]) -> None:
+        types = sorted({info.topic_type for info in infos})
+        if len(types) != 1:
+            return self.refuse(topic, f"publishers disagree on the type: {types}")
+        msgtype = types[0]
+        if msgtype not in self.writer.typestore.types:
+            return self.refuse(topic, f"type {msgtype} is not a Jazzy standard type")
+        expected = self.writer.typestore.hash_rihs01(msgtype)
+        hashes = {str(info.topic_type_hash) for info in infos} - {"INVALID"}
+        if hashes and hashes != {expected}:
+            return self.refuse(topic, f"{msgtype} hash {sorted(hashes)} differs from Jazzy's {expected}")
+        try:
+            msg_class = message_class(msgtype)
+        except (ImportError, AttributeError, ValueError):
+            return self.refuse(topic, f"type {msgtype} cannot be imported")
+        reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
+        latched = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
+        qos = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=RECORDER_LAG,
+            reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+        )
+        offered = [
+            rosbags_qos(
+                i.qos_profile.reliability == ReliabilityPolicy.RELIABLE,
+                i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL,
+                i.qos_profile.depth,
+            )
+            for i in infos
+        ]
+        self.writer.add_topic(topic, msgtype, offered)
+        self.create_subscription(msg_class, topic, self._writer_of(topic), qos, raw=True)
+        self.subscribed.add(topic)
+        return None
+
+    def refuse(self, topic: str, reason: str) -> None:
+        self.refused[topic] = reason
+        self.get_logger().error(f"not recording {topic}: {reason}")
+
+    def _writer_of(self, topic: str) -> Any:
+        write = self.writer.write
+
+        def on_message(data: bytes) -> None:
+            write(topic, time.time_ns(), data)
+
+        return on_message
+
+    # ------------------------------------------------------------ reporting and stopping
+    def publish_diagnostics(self) -> None:
+        waiting = [t for t in self.wanted if t not in self.subscribed and t not in self.refused]
+        level = ERROR if self.refused else WARN if waiting else OK
+        parts = [f"not recording {t}: {r}" for t, r in self.refused.items()]
+        if waiting:
+            parts.append(f"waiting for publishers of {', '.join(waiting)}")
+        values: dict[str, Any] = {"bag": str(self.writer.path), "storage": self.writer.storage}
+        values.update({f"recorded {t}": n for t, n in self.writer.counts.items()})
+        self.pub_diag.publish(
+            diagnostic_array(
+                self.get_clock().now().to_msg(),
+                "egeso_smc_ros: recorder",
+                level,
+                "; ".join(parts) or "recording",
+                values,
+            )
+        )
+
+    def finish(self, executor: LoopExecutor) -> None:
+        """Take what the subscriptions still hold (until a 50 ms wait finds nothing, or
+        ``finish_timeout``), then close the bag."""
+        deadline = time.monotonic() + self.finish_timeout
+        while time.monotonic() < deadline and executor.spin_once(timeout=0.05):
+            pass
+        self.close()
+
+    def close(self) -> None:
+        if not self.writer.closed:
+            self.writer.close()
+            counts = ", ".join(f"{t} {n}" for t, n in self.writer.counts.items())
+            self.get_logger().info(f"closed {self.writer.path}: {counts}")
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(Recorder, args, finish_on_signal=True)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
