@@ -34,6 +34,8 @@ setup(
             "controller = egeso_smc_ros.nodes.controller:main",
             "reference_generator = egeso_smc_ros.nodes.reference_generator:main",
             "recorder = egeso_smc_ros.nodes.recorder:main",
+            "analyze = egeso_smc_ros.analyze:main",
+            "compare = egeso_smc_ros.compare:main",
         ],
     },
 )

@@ -22,72 +22,18 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from datetime import datetime
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .core.errors import ConfigurationError, DesignError
-from .core.metrics import overshoot, performance_indices, settling_time
-from .core.sampled import stamp_seconds
 from .core.scenario import Scenario, find_scenario, load_scenario
+from .loop_run import LoopRecord, LoopRun, assemble
 
 NODES = ("plant_simulator", "observer", "controller", "reference_generator")
 TIMINGS = ("lockstep", "realtime")
-
-
-@dataclass
-class LoopRecord:
-    """What the monitor saw, by sample stamp (ns)."""
-
-    truth: dict[int, np.ndarray] = field(default_factory=dict)
-    setpoint: dict[int, float] = field(default_factory=dict)
-    command: dict[int, float] = field(default_factory=dict)
-    plant_status: dict[str, str] = field(default_factory=dict)
-    finished: bool = False
-    first_wall: float | None = None  # monotonic time of the first and last sample received
-    last_wall: float | None = None
-    run_wall: float = float("nan")
-    armed: bool = False
-
-    def complete(self, timing: str) -> bool:
-        """Every sample the simulator reports stepped is here (with its command in lockstep)."""
-        try:
-            steps = int(float(self.plant_status.get("steps", "nan")))
-        except ValueError:
-            return False
-        if len(self.truth) < steps + 1:
-            return False
-        last = max(self.truth)
-        return timing != "lockstep" or (last in self.command and len(self.setpoint) >= steps + 1)
-
-    cpu_percent: dict[str, float] = field(default_factory=dict)
-
-
-@dataclass
-class BringupResult:
-    """A finished run: sample arrays (one row per sample) and the loop figures."""
-
-    t: np.ndarray
-    x: np.ndarray
-    y: np.ndarray
-    r: np.ndarray
-    u: np.ndarray
-    loop: dict[str, float]
-    exit_codes: dict[str, int | None]
-
-    def indices(self, transient_end: float | None = None) -> dict[str, float]:
-        """The paper's indices plus overshoot, settling time, peak |u| and peak |x2|."""
-        out = performance_indices(self.t, self.y - self.r, self.u)
-        mask = self.t < transient_end if transient_end is not None else np.ones(len(self.t), bool)
-        r_final, y0 = float(self.r[mask][-1]), float(self.y[0])
-        out["overshoot_percent"] = overshoot(self.t[mask], self.y[mask], r_final, y0)
-        out["settling_time_s"] = settling_time(self.t[mask], self.y[mask], r_final, y0)
-        out["peak_abs_u"] = float(np.max(np.abs(self.u)))
-        if self.x.shape[1] >= 2:
-            out["peak_abs_x2"] = float(np.max(np.abs(self.x[:, 1])))
-        return out
 
 
 def ros_parameter_file(scenario: Scenario) -> Path | None:
@@ -96,15 +42,29 @@ def ros_parameter_file(scenario: Scenario) -> Path | None:
     return path if path.is_file() else None
 
 
-def _overlay(folder: Path, scenario: str, controller: str, timing: str, duration: float) -> Path:
+def default_bag_name(scenario: str, controller: str) -> str:
+    """<scenario>_<controller>_<start time>, the bag folder name of a run."""
+    return f"{Path(scenario).stem}_{controller}_{datetime.now():%Y%m%d_%H%M%S}"
+
+
+def _overlay(
+    folder: Path, scenario: str, controller: str, timing: str, duration: float, bag: Path | None
+) -> Path:
     """Parameters of this run, given per node name so that they win over the scenario file."""
     shared = f"    scenario: {json.dumps(scenario)}\n    controller: {controller}\n    timing: {timing}\n"
     # "/**/<node>" matches the node in any namespace (a bare "<node>" only at the root).
-    text = "".join(f"/**/{node}:\n  ros__parameters:\n{shared}" for node in NODES)
+    text = "".join(f"/**/{node}:\n  ros__parameters:\n{shared}" for node in (*NODES, "recorder"))
+    # The simulator waits for the monitor's ground_truth subscription (and the recorder's).
     text = text.replace(
         "/**/plant_simulator:\n  ros__parameters:\n",
-        f"/**/plant_simulator:\n  ros__parameters:\n    duration: {duration}\n    required_recorders: 1\n",
+        f"/**/plant_simulator:\n  ros__parameters:\n    duration: {duration}\n"
+        f"    required_recorders: {1 if bag is None else 2}\n",
     )
+    if bag is not None:
+        text = text.replace(
+            "/**/recorder:\n  ros__parameters:\n",
+            f"/**/recorder:\n  ros__parameters:\n    output: {json.dumps(str(bag))}\n",
+        )
     path = folder / "run.yaml"
     path.write_text(text)
     return path
@@ -136,6 +96,7 @@ def _monitor(record: LoopRecord, timing: str, context: object) -> tuple[Any, Cal
 
     def on_diagnostics(msg: DiagnosticArray) -> None:
         for status in msg.status:
+            record.note_status(status.name, {kv.key: kv.value for kv in status.values})
             if status.name.endswith("plant_simulator"):
                 record.plant_status = {kv.key: kv.value for kv in status.values}
                 record.finished = record.plant_status.get("finished") == "True"
@@ -160,71 +121,6 @@ def _monitor(record: LoopRecord, timing: str, context: object) -> tuple[Any, Cal
     return node, arm
 
 
-def _assemble(
-    record: LoopRecord, scenario: Scenario, exit_codes: dict[str, int | None], timing: str
-) -> BringupResult:
-    """Sample arrays from the recorded messages; u_k is the voltage applied over [t_k, t_k+1)."""
-    stamps = sorted(record.truth)
-    if len(stamps) < 2:
-        raise RuntimeError("bringup: the monitor received fewer than two samples")
-    if timing == "lockstep" and not record.complete(timing):
-        raise RuntimeError(
-            f"bringup: incomplete recording ({len(stamps)} samples, {len(record.setpoint)} set points, "
-            f"{len(record.command)} commands for {record.plant_status.get('steps')} steps)"
-        )
-    n = scenario.plant.n
-    truth = np.array([record.truth[s] for s in stamps])
-    x = truth[:, :n]
-    applied = truth[1:, n + 2]  # u_prev of sample k+1 = u applied over [t_k, t_k+1)
-    if timing == "lockstep":
-        # complete() above guarantees the last command and every set point are here.
-        u = np.append(applied, record.command[stamps[-1]])
-        r = np.array([record.setpoint.get(s, np.nan) for s in stamps])
-    else:
-        u = np.append(applied, applied[-1])  # the last command is never applied; hold the one before
-        # Real time: the controller holds the latest set point, so do the same here.
-        sp_stamps = np.array(sorted(record.setpoint), dtype=np.int64)
-        sp_values = np.array([record.setpoint[s] for s in sp_stamps])
-        idx = np.searchsorted(sp_stamps, np.array(stamps, dtype=np.int64), side="right") - 1
-        r = (
-            np.where(idx >= 0, sp_values[np.maximum(idx, 0)], np.nan)
-            if len(sp_stamps)
-            else np.full(len(stamps), np.nan)
-        )
-        # The loop may start a few samples before the first set point arrives (the controller
-        # holds 0 V until then): the run is analysed from the first set point on.
-        known = ~np.isnan(r)
-        if not np.any(known):
-            raise RuntimeError("bringup: no set point was recorded")
-        first = int(np.argmax(known))
-        stamps, x, u, r = stamps[first:], x[first:], u[first:], r[first:]
-    if np.any(np.isnan(r)):
-        missing = int(np.sum(np.isnan(r)))
-        raise RuntimeError(f"bringup: {missing} samples without a recorded set point")
-    t = np.array([stamp_seconds(s - stamps[0]) for s in stamps])
-    y = x @ scenario.plant.C[0]
-    status = record.plant_status
-
-    def number(key: str) -> float:
-        try:
-            return float(status.get(key, "nan"))
-        except ValueError:
-            return float("nan")
-
-    loop = {
-        "steps": number("steps"),
-        "missed": number("missed_periods"),
-        "latency_p50_s": number("latency_p50_s"),
-        "latency_p99_s": number("latency_p99_s"),
-        "latency_max_s": number("latency_max_s"),
-        "command_timeouts": number("command_timeouts"),
-        "run_wall_s": record.run_wall,
-        "steps_per_s": number("steps") / record.run_wall if record.run_wall > 0 else float("nan"),
-        **{f"cpu_percent_{name}": value for name, value in record.cpu_percent.items()},
-    }
-    return BringupResult(t, x, y, r, u, loop, exit_codes)
-
-
 def run_closed_loop(
     scenario_name: str,
     controller: str,
@@ -232,13 +128,18 @@ def run_closed_loop(
     duration: float | None = None,
     timeout: float | None = None,
     log_dir: Path | None = None,
-) -> BringupResult:
+    bag: Path | None = None,
+) -> LoopRun:
     """Run the four nodes as four processes and return what the monitor recorded.
+
+    With ``bag`` a fifth process, the recorder, writes every loop topic into that rosbag2
+    folder; it is stopped first, once it has recorded every message the nodes report published.
 
     Raises
     ------
     ConfigurationError
-        For an unknown scenario or controller (checked before anything starts).
+        For an unknown scenario or controller, or a bag path that exists already (checked before
+        anything starts).
     RuntimeError
         If a node exits early or the run does not complete within ``timeout``.
     """
@@ -252,12 +153,14 @@ def run_closed_loop(
     if not duration > 0:
         raise ConfigurationError(f"duration: must be positive, got {duration}")
     timeout = timeout if timeout is not None else 120.0 + 20.0 * duration
+    if bag is not None and bag.exists():
+        raise ConfigurationError(f"bag {bag} exists already; not overwriting")
     record = LoopRecord()
     with tempfile.TemporaryDirectory(prefix="egeso_bringup_") as tmp:
         folder = Path(tmp)
         logs = log_dir or folder
         logs.mkdir(parents=True, exist_ok=True)
-        overlay = _overlay(folder, str(find_scenario(scenario_name)), controller, timing, duration)
+        overlay = _overlay(folder, str(find_scenario(scenario_name)), controller, timing, duration, bag)
         base = ros_parameter_file(scenario)
         files = [str(base)] if base else []
         context = rclpy.Context()
@@ -268,7 +171,7 @@ def run_closed_loop(
         procs: dict[str, subprocess.Popen[bytes]] = {}
         try:
             monitor, arm = _monitor(record, timing, context)
-            for name in NODES:
+            for name in ("recorder", *NODES) if bag is not None else NODES:
                 args = [sys.executable, "-m", f"egeso_smc_ros.nodes.{name}", "--ros-args"]
                 for f in [*files, str(overlay)]:
                     args += ["--params-file", f]
@@ -277,12 +180,16 @@ def run_closed_loop(
             executor = LoopExecutor(monitor, wake_period=0.05)
             deadline = time.monotonic() + timeout
             _spin_until(executor, arm, record, procs, deadline, logs, timing)
+            if bag is not None:
+                _wait_for_recorder(executor, record)
         finally:
-            exit_codes = _stop(procs)
+            # The recorder first, while its publishers are still up; it takes what is pending.
+            exit_codes = _stop({k: v for k, v in procs.items() if k == "recorder"}, grace=15.0)
+            exit_codes.update(_stop({k: v for k, v in procs.items() if k != "recorder"}))
             if monitor is not None:
                 monitor.destroy_node()
             rclpy.try_shutdown(context=context)
-    return _assemble(record, scenario, exit_codes, timing)
+    return assemble(record, scenario, exit_codes, timing)
 
 
 def _spin_until(
@@ -306,14 +213,14 @@ def _spin_until(
         try:
             executor.spin_once()
         except ExternalShutdownException:
-            raise RuntimeError("bringup: interrupted") from None
+            raise RuntimeError("interrupted") from None
         for name, proc in procs.items():
             code = proc.poll()
             if code is not None:
                 tail = (logs / f"{name}.log").read_text(errors="replace").strip().splitlines()[-3:]
-                raise RuntimeError(f"bringup: {name} exited early with status {code}: {' | '.join(tail)}")
+                raise RuntimeError(f"{name} exited early with status {code}: {' | '.join(tail)}")
         if time.monotonic() > deadline:
-            raise RuntimeError("bringup: the run did not complete in time (see the node logs)")
+            raise RuntimeError("the run did not complete in time (see the node logs)")
     # The final status can overtake the last samples (another topic): wait for them.
     settle = time.monotonic() + 3.0
     while not record.complete(timing) and time.monotonic() < settle:
@@ -324,6 +231,18 @@ def _spin_until(
             name: 100.0 * (cpu_seconds(p.pid) - cpu_start[name]) / span for name, p in procs.items()
         }
     record.run_wall = span
+
+
+def _wait_for_recorder(executor: Any, record: LoopRecord, timeout: float = 30.0) -> None:
+    """Spin until the recorder reports every message the nodes report published (on topics whose
+    count has stopped growing); warn after ``timeout`` s."""
+    end = time.monotonic() + timeout
+    behind = record.recorder_behind()
+    while behind and time.monotonic() < end:
+        executor.spin_once()
+        behind = record.recorder_behind()
+    if behind:
+        print(f"bringup: the recorder is behind after {timeout:.0f} s: {behind}", file=sys.stderr)
 
 
 def cpu_seconds(pid: int) -> float:
@@ -360,11 +279,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, help="run length [s] (default: the scenario horizon)")
     parser.add_argument("--json", type=Path, help="write indices and loop figures to this file")
     parser.add_argument("--logs", type=Path, help="keep the node logs in this folder")
+    parser.add_argument(
+        "--bag-dir",
+        type=Path,
+        default=Path("out/bags"),
+        help="record a bag into <bag-dir>/<scenario>_<controller>_<start time> (default: out/bags)",
+    )
+    parser.add_argument("--no-bag", action="store_true", help="record no bag")
     args = parser.parse_args(argv)
     os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    bag = None if args.no_bag else args.bag_dir / default_bag_name(args.scenario, args.controller)
     try:
         started = time.monotonic()
-        result = run_closed_loop(args.scenario, args.controller, args.mode, args.duration, log_dir=args.logs)
+        result = run_closed_loop(
+            args.scenario, args.controller, args.mode, args.duration, log_dir=args.logs, bag=bag
+        )
         wall = time.monotonic() - started
         scenario = load_scenario(args.scenario)
     except (ConfigurationError, DesignError, RuntimeError) as exc:
@@ -396,9 +325,14 @@ def main(argv: list[str] | None = None) -> int:
     unclean = [n for n, c in result.exit_codes.items() if c not in (0, -signal.SIGINT)]
     if unclean:
         print(f"bringup: nodes that did not stop cleanly: {unclean} ({result.exit_codes})", file=sys.stderr)
+    if bag is not None:
+        print(f"bag: {bag} (python -m egeso_smc_ros.analyze {bag})")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"indices": indices, "loop": loop}, indent=2))
+        report: dict[str, Any] = {"indices": indices, "loop": loop}
+        if bag is not None:
+            report["bag"] = str(bag)
+        args.json.write_text(json.dumps(report, indent=2))
     return 0 if not unclean else 1
 
 

@@ -62,6 +62,7 @@ from egeso_smc_ros import bringup
 from egeso_smc_ros.core.metrics import performance_indices
 from egeso_smc_ros.core.scenario import load_scenario
 from egeso_smc_ros.core.simulation import SimulationResult, simulate
+from egeso_smc_ros.loop_run import LoopRun
 
 pytest.importorskip("rclpy")
 
@@ -175,17 +176,17 @@ def core_sampled(scenario_name: str, controller: str, duration: float) -> Simula
 
 
 # ---------------------------------------------------------------- bringup runs in process
-def lockstep_run(scenario_name: str, controller: str, duration: float) -> bringup.BringupResult:
+def lockstep_run(scenario_name: str, controller: str, duration: float) -> LoopRun:
     """One ``bringup.run_closed_loop`` in lockstep; any failure propagates."""
     return bringup.run_closed_loop(
         scenario_name, controller, "lockstep", duration=duration, timeout=RUN_TIMEOUT
     )
 
 
-_RUNS: dict[tuple[str, str, float], bringup.BringupResult] = {}
+_RUNS: dict[tuple[str, str, float], LoopRun] = {}
 
 
-def cached_lockstep_run(scenario_name: str, controller: str, duration: float) -> bringup.BringupResult:
+def cached_lockstep_run(scenario_name: str, controller: str, duration: float) -> LoopRun:
     """One run per configuration and module (the determinism test compares a second one)."""
     key = (scenario_name, controller, duration)
     if key not in _RUNS:
