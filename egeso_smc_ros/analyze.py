@@ -86,6 +86,11 @@ def analyze_bag(path: Path | str, scenario: str | None = None) -> BagRun:
     contents = read_bag(path)
     if contents.message_count == 0:
         raise AnalysisError(f"bag {contents.path}: empty (no messages)")
+    truth = contents.messages("ground_truth")
+    if not truth and not contents.messages("measurement"):
+        topics = ", ".join(sorted(contents.topics)) or "none"
+        what = f"no ground_truth or measurement messages (topics: {topics})"
+        raise AnalysisError(f"bag {contents.path}: {what}")
     identity = run_identity(contents)
     name = scenario or identity.get("scenario")
     if not name:
@@ -94,17 +99,11 @@ def analyze_bag(path: Path | str, scenario: str | None = None) -> BagRun:
     controller = identity.get("controller", "")
     timing = identity.get("timing") or ("lockstep" if contents.messages("/clock") else "realtime")
     notes = list(contents.notes)
-    truth = contents.messages("ground_truth")
     if truth:
         run = _run_from_truth(contents, sc, timing, notes)
-    elif contents.messages("measurement"):
+    else:
         run = _run_from_measurement(contents, sc, notes)
         notes.append("no ground_truth: y from measurement, alpha from joint_states")
-    else:
-        topics = ", ".join(sorted(contents.topics)) or "none"
-        raise AnalysisError(
-            f"bag {contents.path}: no ground_truth or measurement messages (topics: {topics})"
-        )
     indices = run_indices(run, sc)
     series = _series(contents, run)
     indices.update(estimation_rms(series))
@@ -302,16 +301,19 @@ def comparison(runs: list[BagRun], baseline: str | None = None) -> tuple[list[di
         base = matches[0]
     rows = []
     labels = [r.label for r in runs]
+    base_label = base.label
     for r in runs:
         # Two bags of one controller: tell them apart by bag name.
         label = r.label if labels.count(r.label) == 1 else f"{r.label} ({r.path.name})"
+        if r is base:
+            base_label = label
         row: dict[str, Any] = {"bag": r.path.name, "controller": label}
         row.update({key: r.indices.get(key, math.nan) for key, _, _ in COLUMNS})
         for key in RATIO_KEYS:
             b = base.indices.get(key, math.nan)
             row[f"ratio_{key}"] = r.indices.get(key, math.nan) / b if b else math.nan
         rows.append(row)
-    return rows, base.label
+    return rows, base_label
 
 
 def table_text(rows: list[dict[str, Any]], baseline: str, markdown: bool = False) -> str:

@@ -261,7 +261,8 @@ def _close(a: float, b: float) -> bool:
 
 
 def test_bringup_cli_reports_core_indices(ros_domain: int, tmp_path: Path) -> None:
-    """``python -m egeso_smc_ros.bringup`` exits 0, prints and writes the core's indices."""
+    """``python -m egeso_smc_ros.bringup`` exits 0, prints and writes the core's indices, and
+    records a bag from which the analysis computes the same indices."""
     duration, scenario_name = 1.5, "slfm"
     scenario = load_scenario(scenario_name)
     ref = core_sampled(scenario_name, "proposed", duration)
@@ -273,7 +274,7 @@ def test_bringup_cli_reports_core_indices(ros_domain: int, tmp_path: Path) -> No
 
     out_json = tmp_path / "run.json"
     args = ["egeso_smc_ros.bringup", "--scenario", scenario_name, "--controller", "proposed"]
-    args += ["--duration", str(duration), "--json", str(out_json)]
+    args += ["--duration", str(duration), "--json", str(out_json), "--bag-dir", str(tmp_path / "bags")]
     p = start(tmp_path, "bringup", args)
     with cleanup([p]):
         code, elapsed = p.wait(RUN_TIMEOUT)
@@ -294,7 +295,7 @@ def test_bringup_cli_reports_core_indices(ros_domain: int, tmp_path: Path) -> No
         assert label in stdout, f"{label} not printed:\n{stdout}"
     assert re.search(rf"^loop: {samples - 1} steps, 0 missed periods", stdout, re.MULTILINE), stdout
 
-    assert set(data) == {"indices", "loop"}
+    assert set(data) == {"indices", "loop", "bag"}
     indices, loop = data["indices"], data["loop"]
     assert set(indices) == set(INDEX_KEYS)
     for key in INDEX_KEYS:
@@ -303,6 +304,18 @@ def test_bringup_cli_reports_core_indices(ros_domain: int, tmp_path: Path) -> No
     assert loop["steps"] == samples - 1 == 1500
     assert loop["missed"] == 0  # lockstep never misses a period
     assert 0 < loop["latency_p50_s"] <= loop["latency_p99_s"] < RUN_TIMEOUT
+
+    # The bag it recorded (named after scenario and controller) gives the same indices.
+    bag = Path(data["bag"])
+    assert bag.parent == tmp_path / "bags" and bag.name.startswith("slfm_proposed_"), bag
+    assert (bag / "metadata.yaml").is_file(), "the bag was not closed"
+    from egeso_smc_ros.analyze import analyze_bag
+
+    analysed = analyze_bag(bag)
+    assert not analysed.truncated and analysed.notes == [], analysed.notes
+    assert len(analysed.run.t) == samples
+    for key in INDEX_KEYS:
+        assert _close(analysed.indices[key], indices[key]), f"{key}: bag {analysed.indices[key]!r}"
 
 
 # ---------------------------------------------------------------- 4. signals in a running loop
