@@ -1,0 +1,435 @@
+"""hardware_bridge: the real manipulator behind the loop topics, in the simulator's place.
+
+Talks to the hardware driver through the ros2_control conventions: reads the driver's
+``sensor_msgs/JointState`` (``driver_state_topic``; joint_state_broadcaster publishes
+``/joint_states``), converts and calibrates theta (encoder counts or rad) and alpha (strain-gauge
+volts through a gain such as Quanser's K_GAGE, or rad), and publishes what the plant simulator
+publishes towards the observer: ``measurement`` (name [servo], position [theta], effort [the
+voltage applied over the previous period]) and ``joint_states`` (servo, tip). It takes
+``command`` (the controller's voltage) and forwards the safe voltage of the safety layer
+(core/safety.py) to the driver as ``std_msgs/Float64MultiArray`` (forward_command_controller)
+or ``std_msgs/Float64`` on ``command_topic``.
+
+Safety: saturation (``voltage_limit``), optional slew limit, command watchdog, measurement
+watchdog (stale, non-finite, jumping), soft limits on theta and |alpha|, e-stop input
+``estop`` (std_msgs/Bool, reliable, transient local) and the ``reset_safety`` service
+(std_srvs/Trigger), accepted only once every latched fault's cause has cleared. Every fault is
+logged once and on /diagnostics with its cause; the safe output is 0 V.
+
+Timing:
+
+- ``realtime`` (hardware): a command is forwarded as it arrives; a wall timer at ``rate_hz``
+  forwards the safe voltage in every period that had none, so watchdogs and e-stop act even
+  when no command comes (0 V within the timeout plus two periods).
+- ``lockstep`` (a simulated driver that owns sim time and steps once per command, such as the
+  test's fake driver): exactly one voltage per new command stamp; times are the stamps; the
+  watchdogs on time are off, as in the plant simulator's lockstep.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool, Float64, Float64MultiArray
+from std_srvs.srv import Trigger
+
+from ..core.errors import ConfigurationError
+from ..core.safety import COMMAND_TIMEOUT, MEASUREMENT_STALE, SafetyLayer, SafetyLimits
+from ..core.sampled import NANOSECONDS
+from .common import (
+    DIAGNOSTICS_QOS,
+    ERROR,
+    LOCKSTEP,
+    OK,
+    RECORDER_LAG,
+    TIMING_MODES,
+    WARN,
+    ThrottledLog,
+    declare_bool,
+    declare_float,
+    declare_string,
+    diagnostic_array,
+    joint_state,
+    loop_qos,
+    ns_stamp,
+    run_node,
+    stamp_ns,
+    steady_clock,
+)
+
+#: Joint names of the SLFM in joint_states: servo = theta, tip = alpha (as the simulator).
+SLFM_JOINTS = ("servo", "tip")
+COMMAND_TYPES = ("float64_multi_array", "float64")
+THETA_UNITS = ("rad", "counts")
+ALPHA_UNITS = ("rad", "volts")
+#: The e-stop: the last state is kept for a late subscriber and never lost.
+ESTOP_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+LEVELS = {"ok": OK, "warn": WARN, "error": ERROR}
+
+
+class Calibration:
+    """Driver units to rad: value = sign * scale * (raw - offset), offset in driver units."""
+
+    def __init__(self, scale: float, offset: float, sign: float) -> None:
+        self.scale, self.offset, self.sign = scale, offset, sign
+
+    def position(self, raw: float) -> float:
+        return self.sign * self.scale * (raw - self.offset)
+
+    def rate(self, raw: float) -> float:
+        return self.sign * self.scale * raw
+
+
+def joint_values(msg: JointState, names: tuple[str, ...], field: str) -> list[float]:
+    """Values of ``field`` for ``names``, non-finite values passed on (the safety layer judges
+    them); ValueError for unknown names or a length that differs from ``name``."""
+    values = getattr(msg, field)
+    if len(values) != len(msg.name):
+        raise ValueError(f"{field} has {len(values)} entries for {len(msg.name)} names")
+    index = {name: i for i, name in enumerate(msg.name)}
+    missing = [n for n in names if n not in index]
+    if missing:
+        raise ValueError(f"no joint {missing} in {list(msg.name)}")
+    return [float(values[index[n]]) for n in names]
+
+
+class HardwareBridge(Node):
+    """Driver JointState -> ``measurement``; ``command`` -> safety layer -> driver command."""
+
+    def __init__(self) -> None:
+        super().__init__("hardware_bridge")
+        self.timing = declare_string(
+            self, "timing", "realtime", "realtime (hardware) or lockstep", TIMING_MODES
+        )
+        rate = declare_float(self, "rate_hz", 1000.0, 1.0, 20000.0, "forwarding rate [Hz]", read_only=True)
+        self.dt = 1.0 / rate
+        self.output_joint = declare_string(
+            self, "output_joint", "servo", "joint name of theta in measurement"
+        )
+        self.input_joint = declare_string(self, "input_joint", "motor", "joint name of the voltage command")
+        self.theta_joint = declare_string(self, "theta_joint", "servo", "driver joint of the motor angle")
+        self.alpha_joint = declare_string(
+            self, "alpha_joint", "tip", "driver joint of the tip deflection ('' = no deflection sensor)"
+        )
+        self.theta_cal = self.declare_theta_calibration()
+        self.alpha_cal = self.declare_alpha_calibration()
+        self.limits = self.declare_limits()
+        self.safety = SafetyLayer(self.limits)
+        state_topic = declare_string(self, "driver_state_topic", "driver/joint_states", "driver JointState")
+        command_topic = declare_string(
+            self, "command_topic", "forward_command_controller/commands", "driver voltage command topic"
+        )
+        self.command_type = declare_string(
+            self, "command_type", COMMAND_TYPES[0], "driver command message type", COMMAND_TYPES
+        )
+        publish_joint_states = declare_bool(
+            self, "publish_joint_states", True, "publish the calibrated joint_states (servo, tip)"
+        )
+
+        lockstep = self.timing == LOCKSTEP
+        qos = loop_qos(lockstep, depth=100 if lockstep else 5)
+        # In lockstep, as the simulator's recorded topics: a late subscriber loses no sample.
+        published = loop_qos(True, depth=RECORDER_LAG, keep_for_late_joiners=True) if lockstep else qos
+        self.pub_measurement = self.create_publisher(JointState, "measurement", published)
+        self.pub_joint_states = (
+            self.create_publisher(JointState, "joint_states", published) if publish_joint_states else None
+        )
+        msg_type = Float64MultiArray if self.command_type == COMMAND_TYPES[0] else Float64
+        # Reliable: forward_command_controller subscribes with the system default (reliable) QoS.
+        self.pub_driver = self.create_publisher(
+            msg_type, command_topic, loop_qos(True, depth=100 if lockstep else 5)
+        )
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
+        # Best effort in real time accepts a reliable or best-effort driver publisher.
+        self.create_subscription(JointState, state_topic, self.on_driver_state, qos)
+        self.create_subscription(JointState, "command", self.on_command, qos)
+        self.create_subscription(Bool, "estop", self.on_estop, ESTOP_QOS)
+        self.create_service(Trigger, "reset_safety", self.on_reset)
+        self.log = ThrottledLog(self)
+
+        self.u_forwarded = 0.0  # held by the driver since the last forward
+        self.forwarded = 0
+        self.forwarded_this_period = False
+        self.last_command_ns: int | None = None
+        self.last_sample_ns: int | None = None
+        self.measurements = 0
+        # Watchdog reaction: from the last good input to the forwarding of 0 V [s].
+        self.watchdog_pending: dict[str, float] = {}
+        self.reaction: dict[str, float] = {}
+        self.max_abs_forwarded = 0.0
+        steady = steady_clock()
+        self.create_timer(1.0, self.publish_diagnostics, clock=steady)
+        if not lockstep:
+            self.create_timer(self.dt, self.on_timer, clock=steady)
+        self.get_logger().info(
+            f"{self.timing}: {state_topic} -> measurement, command -> {command_topic} "
+            f"({self.command_type}), |u| <= {self.limits.upper:g} V"
+        )
+
+    # ------------------------------------------------------------ parameters
+    def declare_theta_calibration(self) -> Calibration:
+        units = declare_string(self, "theta_units", "rad", "driver units of theta", THETA_UNITS)
+        cpr = declare_float(
+            self, "theta_counts_per_rev", 4096.0, 1.0, 1e9, "encoder counts per revolution", read_only=True
+        )
+        offset = declare_float(
+            self,
+            "theta_offset",
+            0.0,
+            -1e12,
+            1e12,
+            "driver reading at theta = 0 [driver units]",
+            read_only=True,
+        )
+        sign = self.declare_sign("theta_sign")
+        return Calibration(2.0 * math.pi / cpr if units == "counts" else 1.0, offset, sign)
+
+    def declare_alpha_calibration(self) -> Calibration:
+        units = declare_string(self, "alpha_units", "rad", "driver units of alpha", ALPHA_UNITS)
+        gain = declare_float(
+            self,
+            "alpha_gain",
+            1.0,
+            -1e6,
+            1e6,
+            "volts: rad per V of the strain gauge (K_GAGE)",
+            read_only=True,
+        )
+        if units == "volts" and gain == 0.0:
+            raise ConfigurationError("parameter alpha_gain: must be non-zero for alpha_units volts")
+        offset = declare_float(
+            self,
+            "alpha_offset",
+            0.0,
+            -1e12,
+            1e12,
+            "driver reading at alpha = 0 [driver units]",
+            read_only=True,
+        )
+        sign = self.declare_sign("alpha_sign")
+        return Calibration(gain if units == "volts" else 1.0, offset, sign)
+
+    def declare_sign(self, name: str) -> float:
+        sign = declare_float(self, name, 1.0, -1.0, 1.0, "+1 or -1: direction of the driver's axis", True)
+        if sign not in (-1.0, 1.0):
+            raise ConfigurationError(f"parameter {name}: must be 1 or -1, got {sign}")
+        return sign
+
+    def declare_limits(self) -> SafetyLimits:
+        def opt(name: str, default: float, high: float, text: str) -> float | None:
+            value = declare_float(self, name, default, 0.0, high, f"{text} (0 = off)", read_only=True)
+            return value or None
+
+        voltage = declare_float(
+            self, "voltage_limit", 10.0, 0.01, 1000.0, "|u| limit [V] (DAC range)", read_only=True
+        )
+        slew = opt("slew_rate", 0.0, 1e9, "largest change of the voltage [V/s]")
+        command_timeout = opt("command_timeout", 0.05, 60.0, "0 V after this long without a command [s]")
+        measurement_timeout = opt("measurement_timeout", 0.05, 60.0, "fault after this long without data [s]")
+        jump_theta = opt("max_theta_jump", 0.2, 1e3, "fault on |d theta| between samples above [rad]")
+        jump_alpha = opt("max_alpha_jump", 0.2, 1e3, "fault on |d alpha| between samples above [rad]")
+        theta_min = declare_float(self, "theta_min", -1.5, -1e9, 1e9, "soft limit: least theta [rad]", True)
+        theta_max = declare_float(self, "theta_max", 1.5, -1e9, 1e9, "soft limit: largest theta [rad]", True)
+        alpha_limit = opt("alpha_limit", 0.3, 1e3, "soft limit: largest |alpha| [rad]")
+        if self.timing == LOCKSTEP:  # time stands still between commands: as the simulator
+            command_timeout = measurement_timeout = None
+        jump = None
+        if jump_theta or jump_alpha:
+            jump = (jump_theta or math.inf, jump_alpha or math.inf)
+        if not self.alpha_joint:
+            alpha_limit = None
+        return SafetyLimits(
+            voltage_limit=voltage,
+            slew_rate=slew,
+            command_timeout=command_timeout,
+            measurement_timeout=measurement_timeout,
+            measurement_jump=jump,
+            theta_limits=(theta_min, theta_max),
+            alpha_limit=alpha_limit,
+        )
+
+    # ------------------------------------------------------------ time
+    def now(self) -> float:
+        return time.monotonic()
+
+    def clock_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
+
+    # ------------------------------------------------------------ inputs
+    def on_driver_state(self, msg: JointState) -> None:
+        """Calibrate, check, publish ``measurement`` and ``joint_states``."""
+        names = (self.theta_joint, self.alpha_joint) if self.alpha_joint else (self.theta_joint,)
+        try:
+            raw = joint_values(msg, names, "position")
+        except ValueError as exc:
+            self.log.warn("driver_state", f"driver state: dropped ({exc})")
+            return
+        theta = self.theta_cal.position(raw[0])
+        alpha = self.alpha_cal.position(raw[1]) if self.alpha_joint else 0.0
+        ns = stamp_ns(msg.header.stamp)
+        if ns == 0 and self.timing != LOCKSTEP:  # an unstamped driver: the time it arrived
+            ns = self.clock_ns()
+        t = ns / NANOSECONDS if self.timing == LOCKSTEP else self.now()
+        if self.timing == LOCKSTEP and self.last_sample_ns is not None and ns < self.last_sample_ns:
+            return  # older than the sample in hand
+        self.safety.on_measurement(t, theta, alpha)
+        self.measurements += 1
+        self.last_sample_ns = ns
+        if math.isfinite(theta):
+            # The observer sees what the simulator gives it: theta, and the voltage the driver held
+            # over the period that ended at this sample.
+            self.pub_measurement.publish(
+                joint_state(ns, (self.output_joint,), (theta,), effort=(self.u_forwarded,))
+            )
+        if self.pub_joint_states is not None and self.pub_joint_states.get_subscription_count():
+            velocity: tuple[float, ...] = ()
+            try:
+                rates = joint_values(msg, names, "velocity") if msg.velocity else []
+                if rates:
+                    velocity = (
+                        self.theta_cal.rate(rates[0]),
+                        self.alpha_cal.rate(rates[1]) if self.alpha_joint else 0.0,
+                    )
+            except ValueError:
+                velocity = ()
+            self.pub_joint_states.publish(joint_state(ns, SLFM_JOINTS, (theta, alpha), velocity))
+        if self.handle_events():
+            self.publish_diagnostics()
+
+    def on_command(self, msg: JointState) -> None:
+        try:
+            (u,) = joint_values(msg, (self.input_joint,), "effort")
+        except ValueError as exc:
+            self.log.warn("command", f"command: dropped ({exc})")
+            return
+        if self.timing == LOCKSTEP:
+            ns = stamp_ns(msg.header.stamp)
+            if self.last_command_ns is not None and ns <= self.last_command_ns:
+                return  # an answer to a re-sent sample: the driver already stepped on it
+            self.last_command_ns = ns
+            t = ns / NANOSECONDS
+        else:
+            t = self.now()
+        self.safety.on_command(t, u)
+        self.forward(self.safety.output(t))
+
+    def on_estop(self, msg: Bool) -> None:
+        t = self.now() if self.timing != LOCKSTEP else (self.last_sample_ns or 0) / NANOSECONDS
+        self.safety.set_estop(t, bool(msg.data))
+        if self.timing != LOCKSTEP:
+            self.forward(self.safety.output(t))  # 0 V at once, not at the next tick
+        elif self.handle_events():
+            self.publish_diagnostics()
+
+    def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        t = self.now() if self.timing != LOCKSTEP else (self.last_sample_ns or 0) / NANOSECONDS
+        response.success, response.message = self.safety.reset(t)
+        self.handle_events()
+        self.publish_diagnostics()
+        return response
+
+    # ------------------------------------------------------------ output
+    def on_timer(self) -> None:
+        """Real time: forward the safe voltage in every period that had no command."""
+        if not self.forwarded_this_period:
+            self.forward(self.safety.output(self.now()))
+        self.forwarded_this_period = False
+
+    def forward(self, u: float) -> None:
+        """Send u (the safety layer's output) to the driver."""
+        if not (math.isfinite(u) and self.limits.lower <= u <= self.limits.upper):
+            u = 0.0  # the layer never gives this; the driver never gets it either
+        if self.command_type == COMMAND_TYPES[0]:
+            self.pub_driver.publish(Float64MultiArray(data=[u]))
+        else:
+            self.pub_driver.publish(Float64(data=u))
+        self.u_forwarded = u
+        self.forwarded += 1
+        self.forwarded_this_period = True
+        self.max_abs_forwarded = max(self.max_abs_forwarded, abs(u))
+        new_fault = self.handle_events()
+        if u == 0.0 and self.watchdog_pending and self.timing != LOCKSTEP:
+            now = self.now()
+            for key, reference in self.watchdog_pending.items():
+                self.reaction[key] = now - reference
+            self.watchdog_pending.clear()
+        if new_fault:
+            self.publish_diagnostics()
+
+    # ------------------------------------------------------------ faults
+    def handle_events(self) -> bool:
+        """Log each safety event once; True when a new fault is to go to /diagnostics at once."""
+        events = self.safety.drain_events()
+        if not events:
+            return False
+        logger = self.get_logger()
+        for event in events:
+            if event.kind == "fault":
+                # One call site per severity: rclpy refuses a severity change at one site.
+                if event.latching:
+                    logger.error(event.message)
+                else:
+                    logger.warning(event.message)
+                reference = {
+                    COMMAND_TIMEOUT: self.safety.last_command_time,
+                    MEASUREMENT_STALE: self.safety.last_measurement_time,
+                }.get(event.key)
+                if reference is not None:
+                    self.watchdog_pending[event.key] = reference
+            elif event.kind == "refused":
+                logger.warning(event.message)
+            else:
+                logger.info(event.message)
+        return any(e.kind == "fault" for e in events)
+
+    def publish_diagnostics(self) -> None:
+        t = self.now() if self.timing != LOCKSTEP else (self.last_sample_ns or 0) / NANOSECONDS
+        status = self.safety.status(t)
+        message = "forwarding" if status.level == "ok" else status.message
+        values = {
+            "timing": self.timing,
+            "output_V": status.output,
+            "voltage_limit_V": self.limits.upper,
+            "max_abs_forwarded_V": self.max_abs_forwarded,
+            "estop": status.estop,
+            "latched": ", ".join(f.key for f in status.latched),
+            "active": ", ".join(f.key for f in status.active),
+            "command_age_s": math.nan if status.command_age is None else status.command_age,
+            "measurement_age_s": math.nan if status.measurement_age is None else status.measurement_age,
+            "saturation_active": status.saturated,
+            "slew_limited": status.slew_limited,
+            "forwarded": self.forwarded,
+            "measurements": self.measurements,
+            "dropped_messages": sum(self.log.counts.values()),
+            **{f"faults {key}": n for key, n in sorted(status.fault_counts.items())},
+            **{f"reaction {key}_s": s for key, s in self.reaction.items()},
+        }
+        stamp = ns_stamp(self.last_sample_ns) if self.timing == LOCKSTEP and self.last_sample_ns else None
+        self.pub_diag.publish(
+            diagnostic_array(
+                stamp or self.get_clock().now().to_msg(),
+                "egeso_smc_ros: hardware_bridge",
+                LEVELS[status.level],
+                message,
+                values,
+                "hardware",
+            )
+        )
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(HardwareBridge, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,596 @@
+"""The hardware bridge against a fake driver (test/fake_driver.py), over real DDS.
+
+Processes run in the module's own DDS domain (``ros_domain``); a probe node in this process
+(its own rclpy context, spun by a SingleThreadedExecutor) watches topics and /diagnostics.
+
+Tests
+-----
+test_closed_loop_through_bridge_equals_core
+    Lockstep: observer, controller and reference_generator (config/ros/slfm.yaml, proposed
+    controller) with the bridge and the fake driver in the plant simulator's place, the driver
+    publishing theta in rad with the opposite sign and alpha as strain-gauge volts (gain, offset,
+    sign), the bridge forwarding ``std_msgs/Float64``. Over 1.5 s (1501 samples, before the
+    scenario's disturbance pulse at 11 s, which a real plant does not take as an input), theta
+    and the commands equal the core's sampled-data simulation exactly (difference 0.0), the
+    measured effort is the previous command, and alpha on joint_states equals the core to 1e-12
+    (the volts round trip is not exact in floating point).
+test_command_watchdog_fires_and_fresh_command_resumes
+test_measurement_faults_latch_and_reset_only_when_clear
+test_soft_limit_latches_and_resets_only_when_back_inside
+test_estop_wins_over_everything
+test_nothing_unsafe_reaches_the_driver (hypothesis)
+    Real time, one bridge (500 Hz, Float64MultiArray, command and measurement timeout 50 ms)
+    and one fake driver (500 Hz, theta in encoder counts) shared by the tests; the probe plays
+    the controller (commands at 200 Hz), the e-stop and the operator (reset_safety, the
+    driver's ``home``). Watchdog bounds are checked on the bridge's own clock (its reaction
+    figure on /diagnostics: from the last command or measurement it received to the tick that
+    forwarded 0 V) against timeout + 2 periods; the end-to-end figure seen by the probe (two
+    DDS deliveries more) is printed and bounded loosely.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, example, given, settings
+from hypothesis import strategies as st
+
+rclpy = pytest.importorskip("rclpy")
+
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from rcl_interfaces.srv import SetParameters  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Bool, Float64MultiArray  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+
+from egeso_smc_ros.core.scenario import load_scenario  # noqa: E402
+from egeso_smc_ros.core.simulation import simulate  # noqa: E402
+from egeso_smc_ros.nodes.common import DIAGNOSTICS_QOS, joint_state, loop_qos, stamp_ns  # noqa: E402
+from egeso_smc_ros.nodes.hardware_bridge import ESTOP_QOS  # noqa: E402
+
+pytestmark = [pytest.mark.slow, pytest.mark.ros]
+
+ROOT = Path(__file__).resolve().parents[1]
+SLFM_PARAMS = ROOT / "config" / "ros" / "slfm.yaml"
+FAKE_DRIVER = ROOT / "test" / "fake_driver.py"
+COMMAND_TOPIC = "forward_command_controller/commands"
+RATE_HZ = 500.0
+PERIOD = 1.0 / RATE_HZ
+TIMEOUT = 0.05  # [s] command and measurement timeout of the bridge
+VOLTAGE_LIMIT = 10.0
+THETA_MAX = 0.3  # [rad] soft limit used in the real-time tests
+
+
+# ---------------------------------------------------------------- processes
+class Processes:
+    """Node processes of a test, each writing its output to a file."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+        self.env = {
+            **os.environ,
+            "ROS_LOG_DIR": str(folder / "ros_log"),
+            "RCUTILS_COLORIZED_OUTPUT": "0",
+            "PYTHONUNBUFFERED": "1",
+        }
+
+    def start(self, name: str, args: list[str]) -> None:
+        if name == "fake_driver":
+            cmd = [sys.executable, str(FAKE_DRIVER)]
+        else:
+            cmd = [sys.executable, "-m", f"egeso_smc_ros.nodes.{name}"]
+        with open(self.folder / f"{name}.log", "wb") as out:
+            self.procs[name] = subprocess.Popen(
+                [*cmd, "--ros-args", *args], stdout=out, stderr=subprocess.STDOUT, cwd=ROOT, env=self.env
+            )
+
+    def log(self, name: str) -> str:
+        path = self.folder / f"{name}.log"
+        return path.read_text(errors="replace") if path.is_file() else ""
+
+    def check_alive(self) -> None:
+        for name, proc in self.procs.items():
+            if proc.poll() is not None:
+                tail = "\n".join(self.log(name).splitlines()[-20:])
+                raise AssertionError(f"{name} exited with status {proc.returncode}:\n{tail}")
+
+    def stop(self) -> dict[str, int | None]:
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        codes: dict[str, int | None] = {}
+        for name, proc in self.procs.items():
+            try:
+                codes[name] = proc.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(timeout=5.0)
+                codes[name] = None
+        return codes
+
+
+def params_file(folder: Path, name: str, sections: dict[str, dict[str, Any]]) -> Path:
+    lines: list[str] = []
+    for node, values in sections.items():
+        lines += [f"/**/{node}:", "  ros__parameters:"]
+        for key, value in values.items():
+            lines.append(f"    {key}: {value!r}" if isinstance(value, str) else f"    {key}: {value}")
+    path = folder / name
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+# ---------------------------------------------------------------- the probe
+@dataclass
+class Status:
+    wall: float
+    level: int
+    message: str
+    values: dict[str, str]
+
+
+@dataclass
+class Probe:
+    ctx: Any
+    node: Any
+    executor: Any
+    diagnostics: list[Status] = field(default_factory=list)
+
+    def on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for s in msg.status:
+            if s.name == "egeso_smc_ros: hardware_bridge":
+                level = s.level[0] if isinstance(s.level, bytes) else int(s.level)
+                values = {kv.key: kv.value for kv in s.values}
+                self.diagnostics.append(Status(time.monotonic(), level, s.message, values))
+
+    def spin_until(self, done: Callable[[], Any], timeout: float, what: str, procs: Processes) -> Any:
+        deadline = time.monotonic() + timeout
+        while True:
+            result = done()
+            if result:
+                return result
+            procs.check_alive()
+            if time.monotonic() > deadline:
+                logs = "\n".join(f"--- {n}\n{procs.log(n)[-3000:]}" for n in procs.procs)
+                raise AssertionError(f"timed out after {timeout} s waiting for {what}\n{logs}")
+            self.executor.spin_once(timeout_sec=0.005)
+
+    def spin_for(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.005)
+
+    def call(self, client: Any, request: Any, timeout: float = 10.0) -> Any:
+        assert client.wait_for_service(timeout_sec=timeout), client.srv_name
+        future = client.call_async(request)
+        self.executor.spin_until_future_complete(future, timeout_sec=timeout)
+        assert future.done(), f"no answer from {client.srv_name}"
+        return future.result()
+
+
+@pytest.fixture(scope="module")
+def probe(ros_domain: int) -> Iterator[Probe]:
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx, args=[])
+    node = executor = None
+    try:
+        node = rclpy.create_node("bridge_probe", context=ctx, start_parameter_services=False)
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(node)
+        p = Probe(ctx, node, executor)
+        node.create_subscription(DiagnosticArray, "/diagnostics", p.on_diagnostics, DIAGNOSTICS_QOS)
+        yield p
+    finally:
+        if executor is not None:
+            executor.shutdown(timeout_sec=2.0)
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+# ---------------------------------------------------------------- 1. closed loop, lockstep
+def test_closed_loop_through_bridge_equals_core(probe: Probe, tmp_path: Path) -> None:
+    duration, step = 1.5, 0.001
+    n = round(duration / step)
+    scenario = load_scenario("slfm")
+    ref = simulate(scenario.build_loop("proposed"), duration, step, mode="sampled")
+    assert np.all(ref.w == 0.0)  # the disturbance pulse starts at 11 s: none in the window
+    calibration = {"theta_units": "rad", "theta_sign": -1.0, "alpha_gain": 0.05, "alpha_offset": 0.12}
+    calibration |= {"alpha_sign": -1.0}
+    bridge = {"timing": "lockstep", "alpha_units": "volts", "command_type": "float64", **calibration}
+    driver = {"timing": "lockstep", "command_type": "float64", **calibration}
+    extra = params_file(tmp_path, "bridge.yaml", {"hardware_bridge": bridge, "fake_driver": driver})
+    args = ["--params-file", str(SLFM_PARAMS), "--params-file", str(extra)]
+
+    measurement: dict[int, tuple[float, float]] = {}
+    command: dict[int, float] = {}
+    tip: dict[int, float] = {}
+    deep = loop_qos(True, depth=10_000, keep_for_late_joiners=True)
+    node = probe.node
+    subs = [
+        node.create_subscription(
+            JointState,
+            "measurement",
+            lambda m: measurement.setdefault(stamp_ns(m.header.stamp), (m.position[0], m.effort[0])),
+            deep,
+        ),
+        node.create_subscription(
+            JointState, "command", lambda m: command.setdefault(stamp_ns(m.header.stamp), m.effort[0]), deep
+        ),
+        node.create_subscription(
+            JointState,
+            "joint_states",
+            lambda m: tip.setdefault(stamp_ns(m.header.stamp), m.position[m.name.index("tip")]),
+            deep,
+        ),
+    ]
+    procs = Processes(tmp_path)
+    try:
+        for name in ("observer", "controller", "reference_generator", "hardware_bridge", "fake_driver"):
+            procs.start(name, args)
+        probe.spin_until(lambda: len(command) >= n + 1, 120.0, f"{n + 1} commands", procs)
+        probe.spin_for(0.2)
+        procs.check_alive()
+    finally:
+        codes = procs.stop()
+        for sub in subs:
+            node.destroy_subscription(sub)
+
+    stamps = [k * 1_000_000 for k in range(n + 1)]
+    assert all(s in measurement for s in stamps), sorted(set(stamps) - measurement.keys())[:5]
+    theta = np.array([measurement[s][0] for s in stamps])
+    effort = np.array([measurement[s][1] for s in stamps])
+    u = np.array([command[s] for s in stamps])
+    # joint_states is published only once someone listens: the first samples may precede the
+    # probe's match, the rest must be there.
+    tip_stamps = [k for k, s in enumerate(stamps) if s in tip]
+    assert len(tip_stamps) >= 0.9 * len(stamps) and tip_stamps[-1] == n, len(tip_stamps)
+    alpha = np.array([tip[stamps[k]] for k in tip_stamps])
+    d_theta = np.max(np.abs(theta - ref.x[: n + 1, 0]))
+    d_u = np.max(np.abs(u - ref.u[: n + 1]))
+    d_alpha = np.max(np.abs(alpha - ref.x[tip_stamps, 1]))
+    print(
+        f"\nbridge + fake driver vs core, {n + 1} samples: max |d theta| {d_theta}, max |d u| {d_u}, "
+        f"max |d alpha| {d_alpha:.3g}; peak |u| {np.max(np.abs(u)):.3f} V"
+    )
+    assert d_theta == 0.0 and d_u == 0.0
+    np.testing.assert_array_equal(effort[1:], u[:-1])
+    assert effort[0] == 0.0
+    assert d_alpha <= 1e-12
+    # The loop did its work: theta inside the 2 % band of the 0.523 rad step by 1.5 s.
+    assert np.max(np.abs(u)) > 0.5 and abs(theta[-1] - 0.523) < 0.02 * 0.523
+    for name in procs.procs:
+        assert "Traceback" not in procs.log(name), procs.log(name)
+    assert all(c in (0, -signal.SIGINT) for c in codes.values()), codes
+
+
+# ---------------------------------------------------------------- real time: the rig
+class Rig:
+    """One bridge and one fake driver in real time, and the probe as controller and operator."""
+
+    def __init__(self, probe: Probe, procs: Processes) -> None:
+        self.probe, self.procs = probe, procs
+        node = probe.node
+        self.command: float | None = None
+        self.alternate = True  # flip the sign every 0.1 s: theta stays near zero
+        self.last_sent = -math.inf
+        self.forwarded: list[tuple[float, float]] = []  # (monotonic, value) as the driver gets it
+        self.applied: list[float] = []  # the voltage the driver reports on its JointState
+        self.pub_command = node.create_publisher(JointState, "command", loop_qos(True, depth=100))
+        self.pub_driver_state = node.create_publisher(JointState, "driver/joint_states", loop_qos(True, 100))
+        self.pub_estop = node.create_publisher(Bool, "estop", ESTOP_QOS)
+        node.create_subscription(
+            Float64MultiArray,
+            COMMAND_TOPIC,
+            lambda m: self.forwarded.append((time.monotonic(), *m.data)),
+            loop_qos(True, depth=1000),
+        )
+        node.create_subscription(
+            JointState,
+            "driver/joint_states",
+            lambda m: self.applied.append(m.effort[0]),
+            loop_qos(False, 100),
+        )
+        self.reset_client = node.create_client(Trigger, "reset_safety")
+        self.home_client = node.create_client(Trigger, "fake_driver/home")
+        self.param_client = node.create_client(SetParameters, "fake_driver/set_parameters")
+        node.create_timer(0.005, self.send)
+
+    def send(self) -> None:
+        if self.command is None:
+            return
+        now = time.monotonic()
+        sign = -1.0 if self.alternate and int(now * 10) % 2 else 1.0
+        self.pub_command.publish(joint_state(time.time_ns(), ("motor",), effort=(sign * self.command,)))
+        self.last_sent = now
+
+    # ------------------------------------------------------------ operator
+    def reset(self) -> tuple[bool, str]:
+        res = self.probe.call(self.reset_client, Trigger.Request())
+        return res.success, res.message
+
+    def home(self) -> None:
+        assert self.probe.call(self.home_client, Trigger.Request()).success
+
+    def set_fault(self, mode: str) -> None:
+        req = SetParameters.Request(
+            parameters=[Parameter("fault", Parameter.Type.STRING, mode).to_parameter_msg()]
+        )
+        assert self.probe.call(self.param_client, req).results[0].successful
+
+    def estop(self, engaged: bool) -> None:
+        self.pub_estop.publish(Bool(data=engaged))
+
+    def recover(self) -> None:
+        """Back to a healthy, reset loop at rest, with no command."""
+        self.command = None
+        self.estop(False)
+        self.set_fault("none")
+        self.home()
+        self.probe.spin_for(0.2)
+        accepted, reason = self.reset()
+        assert accepted, reason
+
+    # ------------------------------------------------------------ observations
+    def forwarded_since(self, t: float) -> list[float]:
+        return [u for wall, u in self.forwarded if wall >= t]
+
+    def first_forwarded(self, t: float, pred: Callable[[float], bool]) -> tuple[float, float] | None:
+        return next(((w, u) for w, u in self.forwarded if w >= t and pred(u)), None)
+
+    def wait_forwarded(
+        self, t: float, pred: Callable[[float], bool], what: str, timeout: float = 5.0
+    ) -> float:
+        """Monotonic time the driver got the first voltage since t with ``pred``."""
+        hit = self.probe.spin_until(lambda: self.first_forwarded(t, pred), timeout, what, self.procs)
+        return hit[0]
+
+    def status(self, since: float, pred: Callable[[Status], bool], what: str, timeout: float = 5.0) -> Status:
+        def found() -> Status | None:
+            return next((s for s in self.probe.diagnostics if s.wall >= since and pred(s)), None)
+
+        return self.probe.spin_until(found, timeout, what, self.procs)
+
+    def log_count(self, cause: str) -> int:
+        """Log lines of the bridge that start with ``cause`` (the fault's own line, not the
+        lines of its clearing or of a reset)."""
+        return self.procs.log("hardware_bridge").count(f"]: {cause}")
+
+
+@pytest.fixture(scope="module")
+def rig(probe: Probe, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
+    folder = tmp_path_factory.mktemp("rig")
+    common = {"timing": "realtime", "rate_hz": RATE_HZ, "theta_units": "counts", "theta_offset": 1000.0}
+    common |= {"alpha_gain": 0.05}
+    bridge = {
+        **common,
+        "alpha_units": "volts",
+        "voltage_limit": VOLTAGE_LIMIT,
+        "command_timeout": TIMEOUT,
+        "measurement_timeout": TIMEOUT,
+        "theta_min": -THETA_MAX,
+        "theta_max": THETA_MAX,
+        "alpha_limit": 0.3,
+        "max_theta_jump": 0.2,
+        "max_alpha_jump": 0.2,
+    }
+    extra = params_file(folder, "rig.yaml", {"hardware_bridge": bridge, "fake_driver": common})
+    procs = Processes(folder)
+    procs.start("hardware_bridge", ["--params-file", str(extra)])
+    procs.start("fake_driver", ["--params-file", str(extra)])
+    r = Rig(probe, procs)
+    try:
+        probe.spin_until(lambda: len(r.applied) > 100, 60.0, "the fake driver's state", procs)
+        for client in (r.reset_client, r.home_client, r.param_client):
+            assert client.wait_for_service(timeout_sec=20.0), client.srv_name
+        probe.spin_until(lambda: r.pub_estop.get_subscription_count() > 0, 20.0, "estop subscriber", procs)
+        yield r
+        for name in procs.procs:
+            assert "Traceback" not in procs.log(name), procs.log(name)
+    finally:
+        procs.stop()
+
+
+def alive(u: float) -> bool:
+    return u != 0.0
+
+
+def dead(u: float) -> bool:
+    return u == 0.0
+
+
+# ---------------------------------------------------------------- 2. command watchdog
+def test_command_watchdog_fires_and_fresh_command_resumes(rig: Rig) -> None:
+    rig.recover()
+    rig.command = 1.0
+    start = time.monotonic()
+    rig.wait_forwarded(start, lambda u: abs(u) == 1.0, "1 V forwarded")
+    rig.probe.spin_for(0.3)
+    lines = rig.log_count("command timeout (50 ms): holding 0 V")
+    rig.command = None
+    rig.probe.spin_for(0.02)  # let the probe's last command leave
+    stop = rig.last_sent
+    zero_at = rig.wait_forwarded(stop, dead, "0 V after the commands stopped")
+    status = rig.status(
+        stop, lambda s: "reaction command_timeout_s" in s.values and s.level == 1, "WARN with the reaction"
+    )
+    reaction = float(status.values["reaction command_timeout_s"])
+    assert status.message == "command timeout (50 ms): holding 0 V"
+    rig.probe.spin_for(0.3)
+    held = [u for w, u in rig.forwarded if w >= zero_at]
+    assert len(held) > 100 and all(u == 0.0 for u in held)  # forwarded every period, 0 V
+    # Not latched: a fresh command resumes without a reset.
+    rig.command = -2.0
+    rig.wait_forwarded(time.monotonic(), lambda u: abs(u) == 2.0, "commands resumed")
+    assert rig.log_count("command timeout (50 ms): holding 0 V") == lines + 1  # once, not per period
+    rig.command = None
+    end_to_end = zero_at - stop
+    print(
+        f"\ncommand watchdog: 0 V sent {reaction * 1e3:.1f} ms after the last command reached the bridge "
+        f"(bound {(TIMEOUT + 2 * PERIOD) * 1e3:.0f} ms); the driver had it {end_to_end * 1e3:.1f} ms after "
+        f"the probe's last command"
+    )
+    assert TIMEOUT < reaction <= TIMEOUT + 2 * PERIOD
+    assert end_to_end <= TIMEOUT + 2 * PERIOD + 0.05  # two DDS deliveries and the probe's spin on top
+
+
+# ---------------------------------------------------------------- 3. measurement faults
+@pytest.mark.parametrize(
+    ("fault", "cause"),
+    [("freeze", "measurement stale"), ("nan", "measurement non-finite"), ("spike", "measurement jump")],
+)
+def test_measurement_faults_latch_and_reset_only_when_clear(rig: Rig, fault: str, cause: str) -> None:
+    rig.recover()
+    rig.command = 1.0
+    rig.wait_forwarded(time.monotonic(), alive, "voltage forwarded")
+    lines = rig.log_count(cause)
+    injected = time.monotonic()
+    rig.set_fault(fault)
+    rig.wait_forwarded(injected, dead, f"0 V after {fault}")
+    rig.status(injected, lambda s: s.level == 2 and cause in s.message, f"ERROR {cause}")
+    if fault != "spike":  # a spike is over at the next sample; the others persist
+        refused = rig.reset()
+        assert not refused[0] and cause in refused[1], refused
+    if fault == "freeze":
+        reaction = float(
+            rig.status(injected, lambda s: "reaction measurement_stale_s" in s.values, "reaction").values[
+                "reaction measurement_stale_s"
+            ]
+        )
+        print(f"\nmeasurement watchdog: 0 V {reaction * 1e3:.1f} ms after the last measurement")
+        assert TIMEOUT < reaction <= TIMEOUT + 2 * PERIOD
+    rig.set_fault("none")
+    cleared = time.monotonic()
+    rig.probe.spin_for(0.3)
+    # The cause is gone, the fault stays latched: 0 V until the reset.
+    assert all(u == 0.0 for u in rig.forwarded_since(injected + 0.1)), "voltage before the reset"
+    assert rig.forwarded_since(cleared), "nothing forwarded while latched"
+    accepted, reason = rig.reset()
+    assert accepted and cause in reason, reason
+    rig.wait_forwarded(time.monotonic(), alive, "voltage after the reset")
+    assert rig.log_count(cause) == lines + 1, rig.procs.log("hardware_bridge")[-2000:]  # once
+    rig.command = None
+
+
+# ---------------------------------------------------------------- 4. soft limit
+def test_soft_limit_latches_and_resets_only_when_back_inside(rig: Rig) -> None:
+    rig.recover()
+    rig.alternate = False
+    lines = rig.log_count("soft limit: theta")
+    try:
+        rig.command = 3.0  # drives theta past THETA_MAX in about 0.1 s
+        start = time.monotonic()
+        driven = rig.wait_forwarded(start, lambda u: u == 3.0, "3 V forwarded")
+        zero_at = rig.wait_forwarded(driven, dead, "0 V at the soft limit")
+        status = rig.status(start, lambda s: s.level == 2 and "soft limit" in s.message, "ERROR soft limit")
+        assert re.search(
+            rf"soft limit: theta = 0\.\d+ rad outside \[-{THETA_MAX}, {THETA_MAX}\]", status.message
+        )
+        rig.probe.spin_for(0.3)  # commands keep coming: nothing gets through
+        assert all(u == 0.0 for w, u in rig.forwarded if w >= zero_at)
+        accepted, reason = rig.reset()
+        assert not accepted and "soft limit: theta" in reason, reason  # the arm rests beyond the limit
+        assert rig.log_count("soft limit: theta") == lines + 1  # once for the whole episode
+        rig.command = None
+        rig.home()  # the operator brings the arm back
+        rig.probe.spin_for(0.1)
+        accepted, reason = rig.reset()
+        assert accepted and "soft limit: theta" in reason, reason
+        rig.alternate, rig.command = True, 0.5
+        rig.wait_forwarded(time.monotonic(), alive, "voltage after the reset")
+    finally:
+        rig.alternate, rig.command = True, None
+
+
+# ---------------------------------------------------------------- 5. e-stop
+def test_estop_wins_over_everything(rig: Rig) -> None:
+    rig.recover()
+    rig.command = 1.0
+    rig.wait_forwarded(time.monotonic(), alive, "voltage forwarded")
+    rig.probe.spin_for(0.1)
+    pressed = time.monotonic()
+    rig.estop(True)
+    zero_at = rig.wait_forwarded(pressed, dead, "0 V after the e-stop")
+    status = rig.status(pressed, lambda s: s.values.get("estop") == "True", "e-stop on /diagnostics")
+    assert status.level == 2 and status.message.startswith("e-stop engaged")
+    # Fresh commands, healthy measurements, resets: nothing but 0 V while it is engaged.
+    for _ in range(3):
+        rig.probe.spin_for(0.1)
+        assert rig.reset() == (False, "reset refused: e-stop engaged")
+    rig.estop(False)
+    rig.probe.spin_for(0.3)
+    assert all(u == 0.0 for w, u in rig.forwarded if w >= zero_at)  # released: still latched
+    accepted, reason = rig.reset()
+    assert accepted and "e-stop engaged" in reason, reason
+    rig.wait_forwarded(time.monotonic(), alive, "voltage after the reset")
+    print(f"\ne-stop: 0 V at the driver {(zero_at - pressed) * 1e3:.1f} ms after the probe published it")
+    assert zero_at - pressed < 0.1  # forwarded from the e-stop callback, not at a later tick
+    rig.command = None
+
+
+# ---------------------------------------------------------------- 6. property
+VALUES = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.sampled_from([math.nan, math.inf, -math.inf, 1e308, -1e308, 10.0, -10.0, 10.5, 0.0]),
+    st.floats(-3.0, 3.0),
+)
+#: Raw driver readings: anything, or near the rig's zero (1000 counts, 0 V), which pass.
+RAW = st.one_of(VALUES, st.floats(995.0, 1005.0))
+COMMANDS = st.tuples(st.just("command"), VALUES, st.integers(1, 20))  # bursts of 1-20
+STEP = st.one_of(
+    COMMANDS,
+    COMMANDS,
+    COMMANDS,
+    st.tuples(st.just("driver_state"), st.tuples(RAW, st.one_of(VALUES, st.just(0.0))), st.integers(1, 5)),
+    st.tuples(st.just("estop"), st.booleans(), st.just(1)),
+    st.tuples(st.just("reset"), st.none(), st.just(1)),
+    st.tuples(st.just("wait"), st.floats(0.0, 0.08), st.just(1)),  # up to past the timeouts
+)
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@example(steps=[("command", 1.0, 5), ("wait", 0.02, 1), ("command", 20.0, 3), ("wait", 0.02, 1)])
+@given(steps=st.lists(STEP, min_size=5, max_size=25))
+def test_nothing_unsafe_reaches_the_driver(rig: Rig, steps: list) -> None:
+    rig.recover()
+    start = time.monotonic()
+    n_applied = len(rig.applied)
+    for kind, value, burst in steps:
+        for _ in range(burst):
+            if kind == "command":
+                rig.pub_command.publish(joint_state(time.time_ns(), ("motor",), effort=(value,)))
+            elif kind == "driver_state":
+                raw = joint_state(time.time_ns(), ("servo", "tip"), value, effort=(0.0, 0.0))
+                rig.pub_driver_state.publish(raw)
+            elif kind == "estop":
+                rig.estop(value)
+            elif kind == "reset":
+                rig.reset()
+            else:
+                rig.probe.spin_for(value)
+        rig.probe.executor.spin_once(timeout_sec=0.0)
+    rig.estop(False)
+    rig.probe.spin_for(0.1)
+    rig.procs.check_alive()
+    sent = rig.forwarded_since(start)
+    assert sent, "nothing forwarded"
+    bad = [u for u in sent if not (math.isfinite(u) and abs(u) <= VOLTAGE_LIMIT)]
+    assert not bad, bad[:5]
+    applied = rig.applied[n_applied:]
+    assert all(math.isfinite(u) and abs(u) <= VOLTAGE_LIMIT for u in applied)
+    print(f"\n{len(steps)} steps: {len(sent)} voltages forwarded, {sum(u != 0.0 for u in sent)} non-zero")
