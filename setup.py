@@ -33,6 +33,7 @@ setup(
             "observer = egeso_smc_ros.nodes.observer:main",
             "controller = egeso_smc_ros.nodes.controller:main",
             "reference_generator = egeso_smc_ros.nodes.reference_generator:main",
+            "hardware_bridge = egeso_smc_ros.nodes.hardware_bridge:main",
             "recorder = egeso_smc_ros.nodes.recorder:main",
             "analyze = egeso_smc_ros.analyze:main",
             "compare = egeso_smc_ros.compare:main",
