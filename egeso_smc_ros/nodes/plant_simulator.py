@@ -23,7 +23,8 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
 from ..core.plant import SLFM_STATE_NAMES
-from ..core.sampled import SampledPlant, period_ns
+from ..core.safety import SafetyLayer, SafetyLimits
+from ..core.sampled import SampledPlant, period_ns, stamp_seconds
 from .common import (
     CLOCK_PUBLISHER_QOS,
     DIAGNOSTICS_QOS,
@@ -128,13 +129,20 @@ class PlantSimulator(Node):
         self.create_subscription(JointState, "command", self.on_command, qos)
         self.create_subscription(JointState, "disturbance", self.on_disturbance, qos)
         self.log = ThrottledLog(self)
+        # The one safety layer (core/safety.py, as in the hardware bridge): the scenario's
+        # saturation and, in real time, the command watchdog (lockstep waits for each command).
+        self.safety = SafetyLayer(
+            SafetyLimits(
+                voltage_limit=(self.saturation.lower, self.saturation.upper),
+                command_timeout=None if self.timing == LOCKSTEP else self.command_timeout,
+            )
+        )
 
         self.k = 0
         self.u_applied = 0.0  # held over the current period
         self.w = 0.0  # held external disturbance
         self.w_by_stamp: dict[int, float] = {}
         self.command_for_sample: float | None = None
-        self.last_command_wall = -np.inf
         self.sample_wall = 0.0  # wall time the current sample was published
         self.sample_ns = 0
         self.start_ns = 0
@@ -183,9 +191,10 @@ class PlantSimulator(Node):
                 self.pub_joint_states.publish(joint_state(ns, names, x))
 
     def advance(self, u: float) -> None:
-        """Apply u (saturated, finite) over one period and move to the next sample."""
-        self.saturated = u != self.saturation(u)
-        self.u_applied = self.saturation(u)
+        """Apply u (the safety layer's output: finite, saturated) over one period and move to
+        the next sample."""
+        self.saturated = self.safety.saturated
+        self.u_applied = u
         start = time.perf_counter()
         self.sim.step(self.u_applied, self.w, self.dt)
         self.stats.add(time.perf_counter() - start)
@@ -224,8 +233,7 @@ class PlantSimulator(Node):
             self.try_lockstep_step()
         else:
             self.latency.add(self.get_clock().now().nanoseconds * 1e-9 - answered * 1e-9)
-            self.last_command_wall = now
-            self.command_for_sample = u
+            self.safety.on_command(now, u)
 
     def on_disturbance(self, msg: JointState) -> None:
         try:
@@ -264,7 +272,9 @@ class PlantSimulator(Node):
         if self.end_reached():
             self.finish()
             return
-        self.advance(u)
+        t = stamp_seconds(self.sample_ns)
+        self.safety.on_command(t, u)
+        self.advance(self.safety.output(t))
         if not self.finished:
             self.publish_sample()
 
@@ -313,16 +323,11 @@ class PlantSimulator(Node):
         periods = 1 + max(0, int((now - self._next_tick) / self.dt))
         self.missed += periods - 1
         self._next_tick += periods * self.dt
-        if self.command_for_sample is not None and now - self.last_command_wall <= self.command_timeout:
-            u = self.command_for_sample
-        else:
-            if self.command_for_sample is not None or self.k > 0:
-                self.log.warn(
-                    "timeout", f"command timeout ({self.command_timeout * 1e3:.0f} ms): holding 0 V"
-                )
-                self.timeouts += 1
-            u = 0.0
-            self.command_for_sample = None
+        # No command for command_timeout: the safety layer holds 0 V (said once in the log).
+        u = self.safety.output(now)
+        if self.k > 0 and not self.safety.command_fresh(now):
+            self.timeouts += 1
+        self.log_safety_events()
         for _ in range(periods):
             if self.end_reached():
                 self.finish()
@@ -333,8 +338,17 @@ class PlantSimulator(Node):
         self.publish_sample()
 
     # ------------------------------------------------------------ diagnostics
+    def log_safety_events(self) -> None:
+        for event in self.safety.drain_events():
+            if event.kind == "fault":
+                self.get_logger().warning(event.message)
+            else:
+                self.get_logger().info(event.message)
+
     def publish_diagnostics(self) -> None:
-        holding_zero = self.timing != LOCKSTEP and self.command_for_sample is None and self.k > 0
+        holding_zero = (
+            self.timing != LOCKSTEP and self.k > 0 and not self.safety.command_fresh(time.perf_counter())
+        )
         level = ERROR if self.faults else WARN if holding_zero else OK
         message = (
             "; ".join(self.faults)
