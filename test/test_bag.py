@@ -23,16 +23,8 @@ from egeso_smc_ros.core.simulation import SimulationResult, simulate
 
 TS = jazzy_typestore()
 JOINT_STATE = "sensor_msgs/msg/JointState"
-INDEX_KEYS = (
-    "IAE",
-    "ISE",
-    "ITAE",
-    "ITSE",
-    "control_ITAE",
-    "overshoot_percent",
-    "settling_time_s",
-    "peak_abs_u",
-)
+#: The indices compared with the core (SimulationResult.summary has the same keys).
+INDEX_KEYS = "IAE ISE ITAE ITSE control_ITAE overshoot_percent settling_time_s peak_abs_u".split()
 
 
 def joint_state(ns: int, names: list[str], position=(), effort=()) -> bytes:

@@ -7,6 +7,7 @@ test publishes and counts, and the core's sampled simulation for the analysed pr
 
 from __future__ import annotations
 
+import csv
 import math
 import os
 import signal
@@ -283,3 +284,41 @@ def test_topic_with_two_types_is_refused_and_said(probe: Probe, tmp_path: Path) 
     log = (tmp_path / "recorder.log").read_text()
     assert log.count("not recording /measurement: publishers disagree on the type") == 1, log
     assert set(read_bag(tmp_path / "bag").types) == {"/setpoint"}
+
+
+# ---------------------------------------------------------------- compare, the ROS way
+def test_compare_runs_each_controller_and_tables_the_core_indices(
+    ros_domain: int, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from egeso_smc_ros import compare
+
+    duration, keys = 1.0, ["gesobc", "proposed"]
+    code = compare.main(
+        [
+            "--scenario",
+            "slfm",
+            "--controllers",
+            ",".join(keys),
+            "--duration",
+            str(duration),
+            "--out",
+            str(tmp_path),
+            "--baseline",
+            "proposed",
+        ]
+    )
+    out = capsys.readouterr().out
+    assert code == 0, out
+    sc = load_scenario("slfm")
+    rows = {row["bag"]: row for row in csv.DictReader((tmp_path / "table.csv").open())}
+    assert set(rows) == set(keys)
+    for key in keys:
+        assert (tmp_path / key / "metadata.yaml").is_file()
+        ref = simulate(sc.build_loop(key), duration, sc.step, mode="sampled")
+        truth = ref.summary(sc.transient_end)
+        for index in ("IAE", "ISE", "ITAE", "ITSE", "control_ITAE"):
+            assert math.isclose(float(rows[key][index]), truth[index], rel_tol=0, abs_tol=1e-9), (key, index)
+    assert float(rows["proposed"]["ratio_IAE"]) == 1.0
+    ratio = float(rows["gesobc"]["ratio_IAE"])
+    assert math.isclose(ratio, float(rows["gesobc"]["IAE"]) / float(rows["proposed"]["IAE"]), rel_tol=1e-12)
+    assert "IAE / Proposed" in out and (tmp_path / "table.md").is_file()
