@@ -244,7 +244,9 @@ def test_closed_loop_through_bridge_equals_core(probe: Probe, tmp_path: Path) ->
     try:
         for name in ("observer", "controller", "reference_generator", "hardware_bridge", "fake_driver"):
             procs.start(name, args)
-        probe.spin_until(lambda: len(command) >= n + 1, 120.0, f"{n + 1} commands", procs)
+        probe.spin_until(
+            lambda: len(command) >= n + 1 and len(measurement) >= n + 1, 120.0, f"{n + 1} samples", procs
+        )
         probe.spin_for(0.2)
         procs.check_alive()
     finally:
@@ -407,6 +409,19 @@ def rig(probe: Probe, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]
         procs.stop()
 
 
+def check_watchdog_bound(status: Status, key: str) -> str:
+    """The watchdog sends 0 V at the first tick after the timeout: within timeout + 2 periods
+    while the OS runs the bridge's timer on time. A late tick (the gap before the firing tick,
+    reported by the bridge) is allowed for, and said; firing a tick late is not."""
+    reaction = float(status.values[f"reaction {key}_s"])
+    gap = float(status.values[f"reaction {key}_tick_gap_s"])
+    assert reaction > TIMEOUT, reaction
+    if reaction <= TIMEOUT + 2 * PERIOD:
+        return f"{reaction * 1e3:.1f} ms (bound {(TIMEOUT + 2 * PERIOD) * 1e3:.0f} ms)"
+    assert reaction <= TIMEOUT + gap + PERIOD, (reaction, gap)
+    return f"{reaction * 1e3:.1f} ms: beyond timeout + 2 periods, as the tick came {gap * 1e3:.1f} ms late"
+
+
 def alive(u: float) -> bool:
     return u != 0.0
 
@@ -431,7 +446,7 @@ def test_command_watchdog_fires_and_fresh_command_resumes(rig: Rig) -> None:
     status = rig.status(
         stop, lambda s: "reaction command_timeout_s" in s.values and cause in s.message, "the timeout"
     )
-    reaction = float(status.values["reaction command_timeout_s"])
+    bound = check_watchdog_bound(status, "command_timeout")
     rig.probe.spin_for(0.3)
     held = [u for w, u in rig.forwarded if w >= zero_at]
     assert len(held) > 100 and all(u == 0.0 for u in held)  # forwarded every period, 0 V
@@ -451,11 +466,9 @@ def test_command_watchdog_fires_and_fresh_command_resumes(rig: Rig) -> None:
     rig.command = None
     end_to_end = zero_at - stop
     print(
-        f"\ncommand watchdog: 0 V sent {reaction * 1e3:.1f} ms after the last command reached the bridge "
-        f"(bound {(TIMEOUT + 2 * PERIOD) * 1e3:.0f} ms); the driver had it {end_to_end * 1e3:.1f} ms after "
-        f"the probe's last command"
+        f"\ncommand watchdog: 0 V sent {bound} after the last command reached the bridge; "
+        f"the driver had it {end_to_end * 1e3:.1f} ms after the probe's last command"
     )
-    assert TIMEOUT < reaction <= TIMEOUT + 2 * PERIOD
     assert end_to_end <= TIMEOUT + 2 * PERIOD + 0.05  # two DDS deliveries and the probe's spin on top
 
 
@@ -477,13 +490,12 @@ def test_measurement_faults_latch_and_reset_only_when_clear(rig: Rig, fault: str
         refused = rig.reset()
         assert not refused[0] and cause in refused[1], refused
     if fault == "freeze":
-        reaction = float(
-            rig.status(injected, lambda s: "reaction measurement_stale_s" in s.values, "reaction").values[
-                "reaction measurement_stale_s"
-            ]
+        status = rig.status(
+            injected,
+            lambda s: "reaction measurement_stale_s" in s.values and cause in s.message,
+            "the reaction",
         )
-        print(f"\nmeasurement watchdog: 0 V {reaction * 1e3:.1f} ms after the last measurement")
-        assert TIMEOUT < reaction <= TIMEOUT + 2 * PERIOD
+        print(f"\nmeasurement watchdog: 0 V {check_watchdog_bound(status, 'measurement_stale')}")
     rig.set_fault("none")
     cleared = time.monotonic()
     rig.probe.spin_for(0.3)

@@ -166,6 +166,8 @@ class HardwareBridge(Node):
         # Watchdog reaction: from the last good input to the forwarding of 0 V [s].
         self.watchdog_pending: dict[str, float] = {}
         self.reaction: dict[str, float] = {}
+        self.reaction_tick_gap: dict[str, float] = {}  # since the forward before: a late tick shows
+        self.last_forward_time = -math.inf
         self.max_abs_forwarded = 0.0
         steady = steady_clock()
         self.create_timer(1.0, self.publish_diagnostics, clock=steady)
@@ -358,11 +360,13 @@ class HardwareBridge(Node):
         self.forwarded_this_period = True
         self.max_abs_forwarded = max(self.max_abs_forwarded, abs(u))
         new_fault = self.handle_events()
+        now = self.now()
         if u == 0.0 and self.watchdog_pending and self.timing != LOCKSTEP:
-            now = self.now()
             for key, reference in self.watchdog_pending.items():
                 self.reaction[key] = now - reference
+                self.reaction_tick_gap[key] = now - self.last_forward_time
             self.watchdog_pending.clear()
+        self.last_forward_time = now
         if new_fault:
             self.publish_diagnostics()
 
@@ -413,6 +417,7 @@ class HardwareBridge(Node):
             "dropped_messages": sum(self.log.counts.values()),
             **{f"faults {key}": n for key, n in sorted(status.fault_counts.items())},
             **{f"reaction {key}_s": s for key, s in self.reaction.items()},
+            **{f"reaction {key}_tick_gap_s": s for key, s in self.reaction_tick_gap.items()},
         }
         stamp = ns_stamp(self.last_sample_ns) if self.timing == LOCKSTEP and self.last_sample_ns else None
         self.pub_diag.publish(
