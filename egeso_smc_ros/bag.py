@@ -94,6 +94,7 @@ class BagWriter:
             raise BagError(f"bag {self.path}: cannot write: {exc.strerror}") from None
         self.storage = storage
         self.counts: dict[str, int] = {}
+        self.topic_types: dict[str, str] = {}
         self._connections: dict[str, Any] = {}
         self.closed = False
 
@@ -105,6 +106,7 @@ class BagWriter:
             topic, msgtype, typestore=self.typestore, offered_qos_profiles=list(offered_qos)
         )
         self.counts[topic] = 0
+        self.topic_types[topic] = msgtype
 
     def has_topic(self, topic: str) -> bool:
         return topic in self._connections

@@ -263,6 +263,8 @@ def test_existing_or_unwritable_output_is_refused(ros_domain: int, tmp_path: Pat
 
 
 def test_topic_with_two_types_is_refused_and_said(probe: Probe, tmp_path: Path) -> None:
+    """Two types on one topic: refused if the recorder sees both at once, else recorded under the
+    first type and the other said; either way said once, and nothing else recorded for it."""
     probe.node.create_publisher(JointState, "measurement", recorded_qos())
     good = probe.node.create_publisher(JointState, "setpoint", recorded_qos())
     # A second participant (DDS refuses two types on one topic within one).
@@ -282,8 +284,11 @@ def test_topic_with_two_types_is_refused_and_said(probe: Probe, tmp_path: Path) 
         other_node.destroy_node()
         rclpy.try_shutdown(context=other)
     log = (tmp_path / "recorder.log").read_text()
-    assert log.count("not recording /measurement: publishers disagree on the type") == 1, log
-    assert set(read_bag(tmp_path / "bag").types) == {"/setpoint"}
+    assert log.count("publishers disagree on the type") == 1, log
+    assert "['sensor_msgs/msg/JointState', 'std_msgs/msg/String']" in log
+    types = read_bag(tmp_path / "bag").types
+    assert types.get("/setpoint") == "sensor_msgs/msg/JointState"
+    assert types.get("/measurement", "sensor_msgs/msg/JointState") == "sensor_msgs/msg/JointState"
 
 
 # ---------------------------------------------------------------- compare, the ROS way

@@ -85,9 +85,11 @@ class Recorder(Node):
         self.wanted = list(dict.fromkeys(self.resolve_topic_name(t) for t in topics))
         self.refused: dict[str, str] = {}
         self.subscribed: set[str] = set()
+        self.conflicts: dict[str, str] = {}
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
         clock = steady_clock()
         self.create_timer(0.1, self.discover, clock=clock)
+        self.create_timer(1.0, self.check_types, clock=clock)
         self.create_timer(flush_period, self.writer.flush, clock=clock)
         self.create_timer(1.0, self.publish_diagnostics, clock=clock)
         self.get_logger().info(f"recording {len(self.wanted)} topics into {path}")
@@ -101,6 +103,16 @@ class Recorder(Node):
             infos = self.get_publishers_info_by_topic(topic)
             if infos:
                 self.subscribe(topic, infos)
+
+    def check_types(self) -> None:
+        """A publisher that appears later with another type than the recorded one: said once
+        (its messages cannot be in the bag under the recorded definition)."""
+        for topic in self.subscribed:
+            types = sorted({info.topic_type for info in self.get_publishers_info_by_topic(topic)})
+            if len(types) > 1 and topic not in self.conflicts:
+                recorded = self.writer.topic_types[topic]
+                self.conflicts[topic] = f"publishers disagree on the type: {types}; recording {recorded} only"
+                self.get_logger().error(f"{topic}: {self.conflicts[topic]}")
 
     def subscribe(self, topic: str, infos: list[Any]) -> None:
         types = sorted({info.topic_type for info in infos})
@@ -153,8 +165,9 @@ class Recorder(Node):
     # ------------------------------------------------------------ reporting and stopping
     def publish_diagnostics(self) -> None:
         waiting = [t for t in self.wanted if t not in self.subscribed and t not in self.refused]
-        level = ERROR if self.refused else WARN if waiting else OK
+        level = ERROR if self.refused or self.conflicts else WARN if waiting else OK
         parts = [f"not recording {t}: {r}" for t, r in self.refused.items()]
+        parts += [f"{t}: {r}" for t, r in self.conflicts.items()]
         if waiting:
             parts.append(f"waiting for publishers of {', '.join(waiting)}")
         values: dict[str, Any] = {"bag": str(self.writer.path), "storage": self.writer.storage}
