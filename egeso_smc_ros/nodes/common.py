@@ -135,11 +135,14 @@ def joint_state(
     return msg
 
 
-def read_joint_state(msg: JointState, names: Sequence[str], field: str) -> np.ndarray:
+def read_joint_state(
+    msg: JointState, names: Sequence[str], field: str, require_finite: bool = True
+) -> np.ndarray:
     """Values of ``field`` for ``names`` in order; raises ValueError saying what is wrong.
 
     Rejects unknown or missing joint names, arrays whose length differs from ``name`` and
-    non-finite values, so that nothing malformed reaches the core.
+    (with ``require_finite``) non-finite values, so that nothing malformed reaches the core.
+    The hardware bridge passes non-finite values on to the safety layer, which judges them.
     """
     values = getattr(msg, field)
     if len(values) != len(msg.name):
@@ -149,7 +152,7 @@ def read_joint_state(msg: JointState, names: Sequence[str], field: str) -> np.nd
     if missing:
         raise ValueError(f"unknown joint names {list(msg.name)} (expected {list(names)})")
     out = np.array([values[index[n]] for n in names], dtype=float)
-    if not np.all(np.isfinite(out)):
+    if require_finite and not np.all(np.isfinite(out)):
         raise ValueError(f"non-finite {field} {out.tolist()}")
     return out
 

@@ -46,9 +46,9 @@ from .common import (
     ERROR,
     LOCKSTEP,
     OK,
-    RECORDER_LAG,
     TIMING_MODES,
     WARN,
+    RecordedPublisher,
     ThrottledLog,
     declare_bool,
     declare_float,
@@ -57,6 +57,8 @@ from .common import (
     joint_state,
     loop_qos,
     ns_stamp,
+    published_counts,
+    read_joint_state,
     run_node,
     stamp_ns,
     steady_clock,
@@ -93,14 +95,7 @@ class Calibration:
 def joint_values(msg: JointState, names: tuple[str, ...], field: str) -> list[float]:
     """Values of ``field`` for ``names``, non-finite values passed on (the safety layer judges
     them); ValueError for unknown names or a length that differs from ``name``."""
-    values = getattr(msg, field)
-    if len(values) != len(msg.name):
-        raise ValueError(f"{field} has {len(values)} entries for {len(msg.name)} names")
-    index = {name: i for i, name in enumerate(msg.name)}
-    missing = [n for n in names if n not in index]
-    if missing:
-        raise ValueError(f"no joint {missing} in {list(msg.name)}")
-    return [float(values[index[n]]) for n in names]
+    return read_joint_state(msg, names, field, require_finite=False).tolist()
 
 
 class HardwareBridge(Node):
@@ -138,11 +133,10 @@ class HardwareBridge(Node):
 
         lockstep = self.timing == LOCKSTEP
         qos = loop_qos(lockstep, depth=100 if lockstep else 5)
-        # In lockstep, as the simulator's recorded topics: a late subscriber loses no sample.
-        published = loop_qos(True, depth=RECORDER_LAG, keep_for_late_joiners=True) if lockstep else qos
-        self.pub_measurement = self.create_publisher(JointState, "measurement", published)
+        # As the simulator's recorded topics: a late or lagging recorder loses no sample.
+        self.pub_measurement = RecordedPublisher(self, JointState, "measurement")
         self.pub_joint_states = (
-            self.create_publisher(JointState, "joint_states", published) if publish_joint_states else None
+            RecordedPublisher(self, JointState, "joint_states") if publish_joint_states else None
         )
         msg_type = Float64MultiArray if self.command_type == COMMAND_TYPES[0] else Float64
         # Reliable: forward_command_controller subscribes with the system default (reliable) QoS.
@@ -415,6 +409,7 @@ class HardwareBridge(Node):
             "forwarded": self.forwarded,
             "measurements": self.measurements,
             "dropped_messages": sum(self.log.counts.values()),
+            **published_counts(*(p for p in (self.pub_measurement, self.pub_joint_states) if p is not None)),
             **{f"faults {key}": n for key, n in sorted(status.fault_counts.items())},
             **{f"reaction {key}_s": s for key, s in self.reaction.items()},
             **{f"reaction {key}_tick_gap_s": s for key, s in self.reaction_tick_gap.items()},
