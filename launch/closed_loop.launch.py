@@ -5,11 +5,13 @@
 
 Same nodes and the same parameter file (config/ros/<scenario>.yaml) as
 `python -m egeso_smc_ros.bringup`; the launch arguments override its shared entries, and
-`params_file:=FILE` replaces the file.
+`params_file:=FILE` replaces the file. `bag:=FOLDER` adds the recorder writing that bag (the
+simulator then waits for it before the first sample).
 """
 
 from launch.actions import DeclareLaunchArgument
-from launch.substitutions import LaunchConfiguration
+from launch.conditions import IfCondition
+from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 from launch_ros.substitutions import FindPackageShare
@@ -21,6 +23,7 @@ NODES = ("plant_simulator", "observer", "controller", "reference_generator")
 
 def generate_launch_description() -> LaunchDescription:
     params_file = LaunchConfiguration("params_file")
+    bag = LaunchConfiguration("bag")
     shared = {
         "scenario": LaunchConfiguration("scenario"),
         "controller": LaunchConfiguration("controller"),
@@ -30,7 +33,15 @@ def generate_launch_description() -> LaunchDescription:
     for name in NODES:
         parameters = [params_file, shared]
         if name == "plant_simulator":
-            parameters.append({"duration": ParameterValue(LaunchConfiguration("duration"), value_type=float)})
+            parameters.append(
+                {
+                    "duration": ParameterValue(LaunchConfiguration("duration"), value_type=float),
+                    # Wait for the recorder's ground_truth subscription when there is one.
+                    "required_recorders": ParameterValue(
+                        PythonExpression(["1.0 if '", bag, "' else 0.0"]), value_type=float
+                    ),
+                }
+            )
         nodes.append(
             Node(
                 package="egeso_smc_ros",
@@ -42,6 +53,18 @@ def generate_launch_description() -> LaunchDescription:
                 emulate_tty=True,
             )
         )
+    nodes.append(
+        Node(
+            package="egeso_smc_ros",
+            executable="recorder",
+            name="recorder",
+            namespace=LaunchConfiguration("namespace"),
+            parameters=[params_file, shared, {"output": bag}],
+            condition=IfCondition(PythonExpression(["'", bag, "' != ''"])),
+            output="screen",
+            emulate_tty=True,
+        )
+    )
     return LaunchDescription(
         [
             DeclareLaunchArgument(
@@ -68,6 +91,9 @@ def generate_launch_description() -> LaunchDescription:
                 "duration", default_value="0.0", description="run length [s]; 0 runs until stopped"
             ),
             DeclareLaunchArgument("namespace", default_value="", description="namespace of the four nodes"),
+            DeclareLaunchArgument(
+                "bag", default_value="", description="record the run into this bag folder ('' = no recorder)"
+            ),
             *nodes,
         ]
     )
