@@ -242,7 +242,13 @@ def test_closed_loop_through_bridge_equals_core(probe: Probe, tmp_path: Path) ->
     ]
     procs = Processes(tmp_path)
     try:
-        for name in ("observer", "controller", "reference_generator", "hardware_bridge", "fake_driver"):
+        # The bridge first, matched with the probe's joint_states subscription before the loop can
+        # start (joint_states is published only while someone listens, as the simulator does).
+        for name in ("hardware_bridge", "fake_driver"):
+            procs.start(name, args)
+        probe.spin_until(lambda: subs[2].get_publisher_count() > 0, 60.0, "the bridge's joint_states", procs)
+        probe.spin_for(0.5)
+        for name in ("observer", "controller", "reference_generator"):
             procs.start(name, args)
         probe.spin_until(
             lambda: len(command) >= n + 1 and len(measurement) >= n + 1, 120.0, f"{n + 1} samples", procs

@@ -9,6 +9,7 @@ import math
 import os
 import signal
 import sys
+import threading
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -379,6 +380,11 @@ def run_node(
     rclpy.logging.set_logger_level("rcl", rclpy.logging.LoggingSeverity.UNSET)
     node: Node | None = None
     code = 0
+    # From the moment the context shuts down (a signal, or our own teardown), the process has
+    # TEARDOWN_BUDGET s left: DDS teardown was seen to hang now and then on these machines
+    # (FastDDS, peers starting or stopping at the same time), and a node must stop within 2 s.
+    exit_code = [0]
+    rclpy.get_default_context().on_shutdown(lambda: _exit_after(TEARDOWN_BUDGET, exit_code))
     try:
         node = factory()
         executor = LoopExecutor(node)
@@ -397,13 +403,25 @@ def run_node(
         print(f"[egeso_smc_ros] parameter {str(exc).splitlines()[0]}", file=sys.stderr)
         code = 2
     finally:
+        exit_code[0] = code
         if node is not None:
             close = getattr(node, "close", None)
             if close is not None:
-                close()
+                close()  # before teardown: the recorder's bag is complete whatever follows
             node.destroy_node()
         rclpy.try_shutdown()
     return _exit(code)
+
+
+#: Seconds a node may spend in teardown after its context shut down before it exits anyway.
+TEARDOWN_BUDGET = 1.5
+
+
+def _exit_after(seconds: float, code: list[int]) -> None:
+    """Exit with ``code[0]`` (read then) after ``seconds``, from a daemon thread."""
+    timer = threading.Timer(seconds, lambda: _exit(code[0]))
+    timer.daemon = True
+    timer.start()
 
 
 def _exit(code: int) -> int:
