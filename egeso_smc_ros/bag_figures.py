@@ -81,8 +81,10 @@ def tracking(runs: Sequence[BagRun], path: Path, title: str) -> Path:
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="lower right")
-    window = _step_window(first)
-    if window is not None:
+    windows = [w for w in (_step_window(run) for run in runs) if w is not None]
+    if windows:
+        # One zoom that shows every run's approach to the set point.
+        window = (min(w[0] for w in windows), max(w[1] for w in windows), windows[0][2], windows[0][3])
         t0, t1, low, high = window
         inset = ax.inset_axes((0.45, 0.3, 0.3, 0.35))
         for run in runs:
