@@ -82,6 +82,44 @@ def test_round_trip_keeps_messages_stamps_and_metadata(tmp_path: Path) -> None:
     assert writer.counts == {"/measurement": 500}
 
 
+def test_bag_decodes_with_an_independent_mcap_reader(tmp_path: Path) -> None:
+    """Foxglove's own MCAP library reads our bag and decodes every message with the definitions
+    the bag stores (what Foxglove and ``ros2 bag play`` rely on)."""
+    from mcap import reader as mcap_reader  # in requirements.txt: fail, never skip
+    from mcap_ros2 import decoder
+
+    writer = BagWriter(tmp_path / "bag")
+    writer.add_topic("/ground_truth", JOINT_STATE)
+    writer.add_topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray")
+    for k in range(300):
+        writer.write("/ground_truth", k, joint_state(k * 1000, ["theta", "alpha"], [0.1 * k, -0.2 * k]))
+        if k % 100 == 0:
+            writer.write(
+                "/diagnostics", k, diagnostics(k * 1000, "egeso_smc_ros: plant_simulator", {"k": str(k)})
+            )
+        if k == 150:
+            writer.flush()  # two chunks
+    writer.close()
+    with open(tmp_path / "bag" / "bag.mcap", "rb") as f:
+        reader = mcap_reader.make_reader(f, decoder_factories=[decoder.DecoderFactory()])
+        summary = reader.get_summary()
+        schemas = {c.topic: summary.schemas[c.schema_id] for c in summary.channels.values()}
+        assert {t: (s.name, s.encoding) for t, s in schemas.items()} == {
+            "/ground_truth": (JOINT_STATE, "ros2msg"),
+            "/diagnostics": ("diagnostic_msgs/msg/DiagnosticArray", "ros2msg"),
+        }
+        assert summary.statistics.message_count == 303
+        positions, keys = [], []
+        for _, channel, _, msg in reader.iter_decoded_messages():
+            if channel.topic == "/ground_truth":
+                assert list(msg.name) == ["theta", "alpha"]
+                positions.append(list(msg.position))
+            else:
+                keys.append(msg.status[0].values[0].value)
+    assert positions == [[0.1 * k, -0.2 * k] for k in range(300)]
+    assert keys == ["0", "100", "200"]
+
+
 def test_refuses_to_overwrite_unless_asked(tmp_path: Path) -> None:
     first = BagWriter(tmp_path / "bag")
     first.close()

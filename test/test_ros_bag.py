@@ -136,6 +136,14 @@ def test_signal_closes_a_complete_bag(probe: Probe, tmp_path: Path, sig: int) ->
     assert not contents.truncated
     assert contents.types == {"/measurement": "sensor_msgs/msg/JointState"}
     assert [m.stamp_ns for m in contents.messages("/measurement")] == [k * 1_000_000 for k in range(400)]
+    # rclpy's CDR, untouched, decodes with the stored definition in Foxglove's own reader too.
+    from mcap import reader as mcap_reader
+    from mcap_ros2 import decoder
+
+    with open(bag / "bag.mcap", "rb") as f:
+        decoded = mcap_reader.make_reader(f, decoder_factories=[decoder.DecoderFactory()])
+        positions = [msg.position[0] for _, _, _, msg in decoded.iter_decoded_messages()]
+    assert positions == [0.001 * k for k in range(400)]
 
 
 def test_sigkill_leaves_a_readable_truncated_bag(probe: Probe, tmp_path: Path) -> None:
