@@ -98,6 +98,7 @@ class FakeDriver(Node):
 
         self.u = 0.0
         self.k = 0
+        self.start_ns = 0  # real time: the clock at the first sample
         self.commands = 0
         self.started = False
         self.sample_wall = 0.0
@@ -189,7 +190,8 @@ class FakeDriver(Node):
         now = time.monotonic()
         if not self.started:
             self.started, self.next_tick = True, now + self.dt
-            self.publish_state(self.get_clock().now().nanoseconds)
+            self.start_ns = self.get_clock().now().nanoseconds
+            self.publish_state(self.start_ns)
             return
         if now < self.next_tick - 0.5 * self.dt:
             return
@@ -198,7 +200,9 @@ class FakeDriver(Node):
         for _ in range(periods):
             self.sim.step(self.u, 0.0, self.dt)
             self.k += 1
-        self.publish_state(self.get_clock().now().nanoseconds)
+        # Stamped with its physics time, as the simulator does: a late tick integrates whole
+        # periods, so the wall clock at publish would tell the observer a gap the plant never had.
+        self.publish_state(self.start_ns + self.k * self.dt_ns)
 
 
 def main(args: list[str] | None = None) -> int:

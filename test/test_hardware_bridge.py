@@ -205,7 +205,8 @@ def probe(ros_domain: int) -> Iterator[Probe]:
 
 
 # ---------------------------------------------------------------- 1. closed loop, lockstep
-def test_closed_loop_through_bridge_equals_core(probe: Probe, tmp_path: Path) -> None:
+@pytest.mark.parametrize("applied_voltage", ["forwarded", "driver_effort"])
+def test_closed_loop_through_bridge_equals_core(probe: Probe, tmp_path: Path, applied_voltage: str) -> None:
     duration, step = 1.5, 0.001
     n = round(duration / step)
     scenario = load_scenario("slfm")
@@ -214,6 +215,7 @@ def test_closed_loop_through_bridge_equals_core(probe: Probe, tmp_path: Path) ->
     calibration = {"theta_units": "rad", "theta_sign": -1.0, "alpha_gain": 0.05, "alpha_offset": 0.12}
     calibration |= {"alpha_sign": -1.0}
     bridge = {"timing": "lockstep", "alpha_units": "volts", "command_type": "float64", **calibration}
+    bridge["applied_voltage"] = applied_voltage
     driver = {"timing": "lockstep", "command_type": "float64", **calibration}
     extra = params_file(tmp_path, "bridge.yaml", {"hardware_bridge": bridge, "fake_driver": driver})
     args = ["--params-file", str(SLFM_PARAMS), "--params-file", str(extra)]

@@ -66,6 +66,8 @@ from .common import (
 
 #: Joint names of the SLFM in joint_states: servo = theta, tip = alpha (as the simulator).
 SLFM_JOINTS = ("servo", "tip")
+#: Where measurement's effort (the voltage applied over the last period) comes from.
+APPLIED_VOLTAGE = ("forwarded", "driver_effort")
 COMMAND_TYPES = ("float64_multi_array", "float64")
 THETA_UNITS = ("rad", "counts")
 ALPHA_UNITS = ("rad", "volts")
@@ -129,6 +131,15 @@ class HardwareBridge(Node):
         )
         publish_joint_states = declare_bool(
             self, "publish_joint_states", True, "publish the calibrated joint_states (servo, tip)"
+        )
+        self.applied_voltage = declare_string(
+            self,
+            "applied_voltage",
+            APPLIED_VOLTAGE[0],
+            "the voltage in measurement's effort: 'forwarded' = the last one forwarded when the "
+            "sample arrives; 'driver_effort' = the effort of theta_joint in the driver's JointState "
+            "(a driver that reports the voltage it applied: exact in real time too)",
+            APPLIED_VOLTAGE,
         )
 
         lockstep = self.timing == LOCKSTEP
@@ -284,9 +295,8 @@ class HardwareBridge(Node):
         if math.isfinite(theta):
             # The observer sees what the simulator gives it: theta, and the voltage the driver held
             # over the period that ended at this sample.
-            self.pub_measurement.publish(
-                joint_state(ns, (self.output_joint,), (theta,), effort=(self.u_forwarded,))
-            )
+            applied = self.voltage_applied(msg)
+            self.pub_measurement.publish(joint_state(ns, (self.output_joint,), (theta,), effort=(applied,)))
         if self.pub_joint_states is not None and self.pub_joint_states.get_subscription_count():
             velocity: tuple[float, ...] = ()
             try:
@@ -301,6 +311,21 @@ class HardwareBridge(Node):
             self.pub_joint_states.publish(joint_state(ns, SLFM_JOINTS, (theta, alpha), velocity))
         if self.handle_events():
             self.publish_diagnostics()
+
+    def voltage_applied(self, msg: JointState) -> float:
+        """The voltage the driver held over the period that ended at the sample of ``msg``."""
+        if self.applied_voltage == "driver_effort":
+            try:
+                (effort,) = joint_values(msg, (self.theta_joint,), "effort")
+            except ValueError:
+                effort = math.nan
+            if math.isfinite(effort):
+                return effort
+            self.log.warn("driver_effort", "driver state has no finite effort: using the forwarded voltage")
+            return self.u_forwarded
+        # Exact in lockstep (one voltage per sample); in real time a command forwarded after the
+        # driver's tick but before its sample arrives here is counted one period early.
+        return self.u_forwarded
 
     def on_command(self, msg: JointState) -> None:
         try:
