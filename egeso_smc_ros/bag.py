@@ -184,10 +184,11 @@ class BagContents:
     notes: list[str] = field(default_factory=list)
 
     def messages(self, topic: str) -> list[BagMessage]:
-        """The messages of ``topic``, matched by its last name component when no topic has the
-        exact name (so a namespaced bag reads like a root one)."""
-        if topic in self.topics:
-            return self.topics[topic]
+        """The messages of ``topic`` (a relative name: at the root first), else of the one topic
+        whose last name component matches (so a namespaced bag reads like a root one)."""
+        for name in (topic, "/" + topic):
+            if name in self.topics:
+                return self.topics[name]
         base = topic.rstrip("/").rsplit("/", 1)[-1]
         found = [name for name in self.topics if name.rsplit("/", 1)[-1] == base]
         return self.topics[found[0]] if len(found) == 1 else []

@@ -354,3 +354,19 @@ def test_unknown_baseline_and_scenario(tmp_path: Path) -> None:
         analyze.comparison([analyze.analyze_bag(tmp_path / "a")], "nope")
     with pytest.raises(analyze.AnalysisError, match="scenario 'nowhere'"):
         analyze.analyze_bag(tmp_path / "a", scenario="nowhere")
+
+
+def test_topic_lookup_prefers_the_root_then_a_unique_namespaced_match() -> None:
+    from egeso_smc_ros.bag import BagContents, BagMessage
+
+    def one(k: int) -> list[BagMessage]:
+        return [BagMessage(k, k, None)]
+
+    topics = {"/joint_states": one(1), "/driver/joint_states": one(2), "/arm1/measurement": one(3)}
+    contents = BagContents(Path("bag"), topics=topics)
+    assert contents.messages("joint_states") == topics["/joint_states"]  # not ambiguous: the root's
+    assert contents.messages("/driver/joint_states") == topics["/driver/joint_states"]
+    assert contents.messages("measurement") == topics["/arm1/measurement"]
+    assert contents.messages("setpoint") == []
+    two = BagContents(Path("bag"), topics={"/a/command": one(1), "/b/command": one(2)})
+    assert two.messages("command") == []  # two loops in one bag: refuse to guess
