@@ -1,8 +1,8 @@
 # hardware_bridge in front of a Quanser SRV02 + rotary flexible link driver. There is no standard
 # ROS 2 driver for the SRV02: this assumes a small driver node of your own around Quanser's HIL
 # API (e.g. a Q8-USB or QPID card) that publishes the raw readings as sensor_msgs/JointState,
-# `servo` = encoder counts, `tip` = strain-gauge volts, and applies std_msgs/Float64 volts to the
-# amplifier. Load after the loop's file:
+# `servo` = encoder counts, `tip` = strain-gauge volts, the effort of `servo` = the voltage it
+# wrote to the DAC over the last period, and applies std_msgs/Float64 volts to the amplifier. Load after the loop's file:
 #   ros2 run egeso_smc_ros hardware_bridge --ros-args \
 #     --params-file config/ros/slfm.yaml --params-file config/ros/hardware_quanser.yaml
 # Check every sign and gain on your unit before closing the loop (see README, Hardware bridge).
@@ -18,6 +18,7 @@
     publish_joint_states: true    # calibrated servo/tip on joint_states for the rest of the stack
     theta_joint: servo
     alpha_joint: tip
+    applied_voltage: driver_effort  # the observer needs the voltage held, not the one last sent
     theta_units: counts
     theta_counts_per_rev: 4096.0  # SRV02 load-shaft encoder in quadrature
     theta_offset: 0.0             # [counts] reading at theta = 0 (the card resets it at start)

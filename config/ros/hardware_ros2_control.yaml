@@ -15,7 +15,10 @@
 #       joints: [servo]
 #       interface_name: voltage   # the hardware interface's command interface (or effort)
 # The hardware interface exports a position state interface for `servo` (rad) and for `tip`
-# (the strain gauge, here in volts), and must hold 0 V on its own when commands stop: a
+# (the strain gauge, here in volts), an effort state interface for `servo` that is the voltage it
+# wrote to the amplifier over the last cycle [V] (applied_voltage: driver_effort below; if your
+# `effort` is a current or a torque, set applied_voltage: forwarded, exact only in lockstep),
+# and must hold 0 V on its own when commands stop: a
 # forward_command_controller keeps the last command, and a bridge that dies cannot send 0 V.
 /**:
   ros__parameters:
@@ -29,6 +32,7 @@
     publish_joint_states: false   # /joint_states is the broadcaster's; do not publish a second one
     theta_joint: servo
     alpha_joint: tip
+    applied_voltage: driver_effort  # servo's effort = the voltage applied [V] (see above)
     theta_units: rad              # the hardware interface already converts counts
     theta_sign: 1.0
     theta_offset: 0.0

@@ -67,7 +67,7 @@ from .common import (
 #: Joint names of the SLFM in joint_states: servo = theta, tip = alpha (as the simulator).
 SLFM_JOINTS = ("servo", "tip")
 #: Where measurement's effort (the voltage applied over the last period) comes from.
-APPLIED_VOLTAGE = ("forwarded", "driver_effort")
+APPLIED_VOLTAGE = ("driver_effort", "forwarded")
 COMMAND_TYPES = ("float64_multi_array", "float64")
 THETA_UNITS = ("rad", "counts")
 ALPHA_UNITS = ("rad", "volts")
@@ -136,9 +136,11 @@ class HardwareBridge(Node):
             self,
             "applied_voltage",
             APPLIED_VOLTAGE[0],
-            "the voltage in measurement's effort: 'forwarded' = the last one forwarded when the "
-            "sample arrives; 'driver_effort' = the effort of theta_joint in the driver's JointState "
-            "(a driver that reports the voltage it applied: exact in real time too)",
+            "the voltage in measurement's effort: 'driver_effort' = the effort of theta_joint in the "
+            "driver's JointState, which must be the voltage it applied [V] (exact; the forwarded "
+            "voltage while the driver gives none); 'forwarded' = the last voltage forwarded when the "
+            "sample arrives (exact in lockstep; in real time one period early whenever the loop "
+            "latency is close to the period, which destabilised the SLFM loop here)",
             APPLIED_VOLTAGE,
         )
 
@@ -321,7 +323,8 @@ class HardwareBridge(Node):
                 effort = math.nan
             if math.isfinite(effort):
                 return effort
-            self.log.warn("driver_effort", "driver state has no finite effort: using the forwarded voltage")
+            why = f"driver state: no finite effort of {self.theta_joint}: using the forwarded voltage"
+            self.log.warn("driver_effort", why)
             return self.u_forwarded
         # Exact in lockstep (one voltage per sample); in real time a command forwarded after the
         # driver's tick but before its sample arrives here is counted one period early.
