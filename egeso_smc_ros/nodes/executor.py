@@ -31,6 +31,7 @@ class LoopExecutor:
     def __init__(self, node: Node, wake_period: float = 0.1) -> None:
         self.node = node
         self.wake_ns = int(wake_period * 1e9)  # bounds how long shutdown can go unnoticed
+        self.take_failures: dict[str, int] = {}
 
     def _prepare(self) -> None:
         node = self.node
@@ -103,7 +104,13 @@ class LoopExecutor:
         for ptr in wait_set.get_ready_entities("subscription"):
             ready += 1
             sub = self.sub_of[ptr]
-            taken = sub.handle.take_message(sub.msg_type, sub.raw)
+            try:
+                taken = sub.handle.take_message(sub.msg_type, sub.raw)
+            except RuntimeError as exc:
+                if not self.context.ok():
+                    return ready
+                self._take_failed(sub.topic_name, exc)
+                continue
             if taken is not None:
                 sub.callback(taken[0])
         for ptr in wait_set.get_ready_entities("service"):
@@ -116,6 +123,13 @@ class LoopExecutor:
                 ready += 1
                 _run(w.execute(w.take_data()))
         return ready
+
+    def _take_failed(self, topic: str, exc: RuntimeError) -> None:
+        """A message rclpy could not convert (seen rarely while peers shut down): dropped, said
+        once per topic; the node goes on (in lockstep the simulator re-sends the sample)."""
+        if topic not in self.take_failures:
+            self.node.get_logger().warning(f"{topic}: a message could not be taken, dropped ({exc})")
+        self.take_failures[topic] = self.take_failures.get(topic, 0) + 1
 
     def spin(self) -> None:
         """Spin until the context shuts down (SIGINT, SIGTERM or rclpy.shutdown)."""
