@@ -31,7 +31,7 @@ from .bag import BagContents, read_bag
 from .core.errors import ConfigurationError
 from .core.sampled import stamp_seconds
 from .core.scenario import Scenario, load_scenario
-from .loop_run import IncompleteRecord, LoopRecord, LoopRun, assemble
+from .loop_run import IncompleteRecord, LoopRecord, LoopRun, assemble, hold_latest
 
 #: Columns of the comparison table: key, heading, format.
 COLUMNS = (
@@ -191,21 +191,20 @@ def _run_from_measurement(contents: BagContents, sc: Scenario, notes: list[str])
     """A run from the sensor's view (a hardware bag): y measured, u commanded, r held."""
     y_of = {s: float(v[0]) for s, v in _latest(contents, "measurement", "position").items()}
     stamps = np.array(sorted(y_of), dtype=np.int64)
-    r = _hold(_latest(contents, "setpoint", "position"), stamps)
-    u = _hold(_latest(contents, "command", "effort"), stamps)
+    r = hold_latest({s: float(v[0]) for s, v in _latest(contents, "setpoint", "position").items()}, stamps)
+    u = hold_latest({s: float(v[0]) for s, v in _latest(contents, "command", "effort").items()}, stamps)
     known = ~np.isnan(r) & ~np.isnan(u)
     if np.count_nonzero(known) < 2:
         raise AnalysisError(f"bag {contents.path}: fewer than two samples with set point and command")
     first = int(np.argmax(known))
-    stamps, r, u = stamps[first:], r[first:], u[first:]
-    u = np.where(np.isnan(u), 0.0, u)
+    stamps, r, u = stamps[first:], r[first:], u[first:]  # held: known from here on
     y = np.array([y_of[s] for s in stamps])
     joints = _names(contents, "joint_states")
     columns = [y]
     if "tip" in joints:
-        alpha = _hold(
-            {s: v[joints.index("tip")] for s, v in _latest(contents, "joint_states", "position").items()},
-            stamps,
+        tip = joints.index("tip")
+        alpha = hold_latest(
+            {s: float(v[tip]) for s, v in _latest(contents, "joint_states", "position").items()}, stamps
         )
         columns.append(alpha)
     gaps = _gaps(stamps)
@@ -213,16 +212,6 @@ def _run_from_measurement(contents: BagContents, sc: Scenario, notes: list[str])
         notes.append(f"{gaps} missing samples (gaps in the stamps)")
     t = np.array([stamp_seconds(s - stamps[0]) for s in stamps])
     return LoopRun(t, np.column_stack(columns), y, r, u, {}, {}, stamps)
-
-
-def _hold(values: dict[int, Any], stamps: np.ndarray) -> np.ndarray:
-    """The latest value at or before each stamp (nan before the first), like a ZOH."""
-    if not values:
-        return np.full(len(stamps), np.nan)
-    keys = np.array(sorted(values), dtype=np.int64)
-    vals = np.array([float(np.ravel(values[k])[0]) for k in keys])
-    idx = np.searchsorted(keys, stamps, side="right") - 1
-    return np.where(idx >= 0, vals[np.maximum(idx, 0)], np.nan)
 
 
 def _gaps(stamps: np.ndarray | None) -> int:

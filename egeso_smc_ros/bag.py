@@ -108,9 +108,6 @@ class BagWriter:
         self.counts[topic] = 0
         self.topic_types[topic] = msgtype
 
-    def has_topic(self, topic: str) -> bool:
-        return topic in self._connections
-
     def write(self, topic: str, log_time_ns: int, data: bytes | memoryview) -> None:
         """Write one serialized (CDR) message, untouched, received at ``log_time_ns``."""
         self.writer.write(self._connections[topic], log_time_ns, data)

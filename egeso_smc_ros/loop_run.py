@@ -29,6 +29,7 @@ class LoopRecord:
     last_wall: float | None = None
     run_wall: float = float("nan")
     armed: bool = False
+    cpu_percent: dict[str, float] = field(default_factory=dict)
     #: The latest two /diagnostics values of each node (by status name), oldest first.
     node_status: dict[str, list[dict[str, str]]] = field(default_factory=dict)
 
@@ -70,8 +71,6 @@ class LoopRecord:
         last = max(self.truth)
         return timing != "lockstep" or (last in self.command and len(self.setpoint) >= steps + 1)
 
-    cpu_percent: dict[str, float] = field(default_factory=dict)
-
 
 @dataclass
 class LoopRun:
@@ -97,6 +96,16 @@ class LoopRun:
         if self.x.shape[1] >= 2:
             out["peak_abs_x2"] = float(np.max(np.abs(self.x[:, 1])))
         return out
+
+
+def hold_latest(values: dict[int, float], stamps: np.ndarray) -> np.ndarray:
+    """The latest value at or before each stamp (nan before the first), as a ZOH holds it."""
+    if not values:
+        return np.full(len(stamps), np.nan)
+    keys = np.array(sorted(values), dtype=np.int64)
+    held = np.array([values[k] for k in keys], dtype=float)
+    idx = np.searchsorted(keys, stamps, side="right") - 1
+    return np.where(idx >= 0, held[np.maximum(idx, 0)], np.nan)
 
 
 class IncompleteRecord(RuntimeError):
@@ -143,14 +152,7 @@ def assemble(
     else:
         u = np.append(applied, applied[-1])  # the last command is never applied; hold the one before
         # Real time: the controller holds the latest set point, so do the same here.
-        sp_stamps = np.array(sorted(record.setpoint), dtype=np.int64)
-        sp_values = np.array([record.setpoint[s] for s in sp_stamps])
-        idx = np.searchsorted(sp_stamps, np.array(stamps, dtype=np.int64), side="right") - 1
-        r = (
-            np.where(idx >= 0, sp_values[np.maximum(idx, 0)], np.nan)
-            if len(sp_stamps)
-            else np.full(len(stamps), np.nan)
-        )
+        r = hold_latest(record.setpoint, np.array(stamps, dtype=np.int64))
         # The loop may start a few samples before the first set point arrives (the controller
         # holds 0 V until then): the run is analysed from the first set point on.
         known = ~np.isnan(r)
