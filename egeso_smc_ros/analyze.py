@@ -113,12 +113,10 @@ def analyze_bag(path: Path | str, scenario: str | None = None) -> BagRun:
 def run_identity(contents: BagContents) -> dict[str, str]:
     """scenario, controller and timing: from the bag's metadata, else the nodes' /diagnostics."""
     found = {k: v for k, v in contents.metadata.items() if k in ("scenario", "controller", "timing") and v}
-    for message in contents.messages("/diagnostics"):
-        for status in message.msg.status:
-            values = {kv.key: kv.value for kv in status.values}
-            for key in ("scenario", "controller", "timing"):
-                if values.get(key):
-                    found.setdefault(key, values[key])
+    for _, values in _statuses(contents):
+        for key in ("scenario", "controller", "timing"):
+            if values.get(key):
+                found.setdefault(key, values[key])
     return found
 
 
@@ -144,6 +142,20 @@ def _latest(contents: BagContents, topic: str, field_name: str) -> dict[int, np.
     return out
 
 
+def _first_values(contents: BagContents, topic: str, field_name: str) -> dict[int, float]:
+    """{stamp: first entry of ``field_name``} of a one-joint JointState topic."""
+    return {s: float(v[0]) for s, v in _latest(contents, topic, field_name).items()}
+
+
+def _statuses(contents: BagContents) -> list[tuple[str, dict[str, str]]]:
+    """(name, values) of every DiagnosticStatus in the bag's /diagnostics, in order."""
+    return [
+        (status.name, {kv.key: kv.value for kv in status.values})
+        for message in contents.messages("/diagnostics")
+        for status in message.msg.status
+    ]
+
+
 def _names(contents: BagContents, topic: str) -> list[str]:
     messages = contents.messages(topic)
     return list(messages[0].msg.name) if messages else []
@@ -162,12 +174,11 @@ def _run_from_truth(contents: BagContents, sc: Scenario, timing: str, notes: lis
     order = [names.index(n) for n in expected]
     record = LoopRecord()
     record.truth = {s: v[order] for s, v in _latest(contents, "ground_truth", "position").items()}
-    record.setpoint = {s: float(v[0]) for s, v in _latest(contents, "setpoint", "position").items()}
-    record.command = {s: float(v[0]) for s, v in _latest(contents, "command", "effort").items()}
-    for message in contents.messages("/diagnostics"):
-        for status in message.msg.status:
-            if status.name.endswith("plant_simulator"):
-                record.plant_status = {kv.key: kv.value for kv in status.values}
+    record.setpoint = _first_values(contents, "setpoint", "position")
+    record.command = _first_values(contents, "command", "effort")
+    for name, values in _statuses(contents):
+        if name.endswith("plant_simulator"):
+            record.plant_status = values
     if not record.setpoint:
         raise AnalysisError(f"bag {contents.path}: no setpoint messages")
     if timing == "lockstep" and not record.command:
@@ -189,10 +200,10 @@ def _run_from_truth(contents: BagContents, sc: Scenario, timing: str, notes: lis
 
 def _run_from_measurement(contents: BagContents, sc: Scenario, notes: list[str]) -> LoopRun:
     """A run from the sensor's view (a hardware bag): y measured, u commanded, r held."""
-    y_of = {s: float(v[0]) for s, v in _latest(contents, "measurement", "position").items()}
+    y_of = _first_values(contents, "measurement", "position")
     stamps = np.array(sorted(y_of), dtype=np.int64)
-    r = hold_latest({s: float(v[0]) for s, v in _latest(contents, "setpoint", "position").items()}, stamps)
-    u = hold_latest({s: float(v[0]) for s, v in _latest(contents, "command", "effort").items()}, stamps)
+    r = hold_latest(_first_values(contents, "setpoint", "position"), stamps)
+    u = hold_latest(_first_values(contents, "command", "effort"), stamps)
     known = ~np.isnan(r) & ~np.isnan(u)
     if np.count_nonzero(known) < 2:
         raise AnalysisError(f"bag {contents.path}: fewer than two samples with set point and command")
