@@ -384,7 +384,7 @@ def run_node(
     # TEARDOWN_BUDGET s left: DDS teardown was seen to hang now and then on these machines
     # (FastDDS, peers starting or stopping at the same time), and a node must stop within 2 s.
     exit_code = [0]
-    rclpy.get_default_context().on_shutdown(lambda: _exit_after(TEARDOWN_BUDGET, exit_code))
+    _exit_after_shutdown(rclpy.get_default_context(), TEARDOWN_BUDGET, exit_code)
     try:
         node = factory()
         executor = LoopExecutor(node)
@@ -417,11 +417,18 @@ def run_node(
 TEARDOWN_BUDGET = 1.5
 
 
-def _exit_after(seconds: float, code: list[int]) -> None:
-    """Exit with ``code[0]`` (read then) after ``seconds``, from a daemon thread."""
-    timer = threading.Timer(seconds, lambda: _exit(code[0]))
-    timer.daemon = True
-    timer.start()
+def _exit_after_shutdown(context: Any, seconds: float, code: list[int]) -> None:
+    """Exit with ``code[0]`` (read then) ``seconds`` after ``context`` stops being ok, from a
+    daemon thread that polls it. (With an on_shutdown callback instead, a node was once still
+    running 10 s after SIGTERM in a full test run; polling does not depend on that callback.)"""
+
+    def watch() -> None:
+        while context.ok():
+            time.sleep(0.05)
+        time.sleep(seconds)
+        _exit(code[0])
+
+    threading.Thread(target=watch, name="teardown_watchdog", daemon=True).start()
 
 
 def _exit(code: int) -> int:
