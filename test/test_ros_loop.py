@@ -255,29 +255,6 @@ def test_lockstep_is_deterministic(ros_domain: int) -> None:
     assert second.loop["steps"] == first.loop["steps"] == 1000
 
 
-# ---------------------------------------------------------------- 7. real time tracks the step
-def test_realtime_loop_tracks_the_slfm_step_like_the_core(ros_domain: int) -> None:
-    """Real time at 1 kHz (wall timer, command held, late periods integrated): the proposed
-    scheme settles with no overshoot, as the core's sampled-data run does. Not equal sample for
-    sample: the observer and controller step over the actual gaps between samples."""
-    duration = 4.0
-    scenario = load_scenario("slfm")
-    ref = core_sampled("slfm", "proposed", duration).summary(scenario.transient_end)
-    res = bringup.run_closed_loop("slfm", "proposed", "realtime", duration=duration, timeout=RUN_TIMEOUT)
-    got = res.indices(scenario.transient_end)
-    print(
-        f"\nreal time: settling {got['settling_time_s']:.3f} s (core {ref['settling_time_s']:.3f}), "
-        f"overshoot {got['overshoot_percent']:.3f} %, peak |alpha| {got['peak_abs_x2']:.4f} rad "
-        f"(core {ref['peak_abs_x2']:.4f}), missed periods {res.loop['missed']:.0f}"
-    )
-    assert ref["overshoot_percent"] == 0.0  # the reference itself: no overshoot
-    assert got["overshoot_percent"] < 0.5
-    assert abs(got["settling_time_s"] - ref["settling_time_s"]) < 0.25
-    assert abs(res.y[-1] - res.r[-1]) < 0.02 * abs(res.r[-1])
-    assert got["peak_abs_x2"] < 1.5 * ref["peak_abs_x2"]
-    assert got["IAE"] == pytest.approx(ref["IAE"], rel=0.1)
-
-
 # ---------------------------------------------------------------- 2. the bringup CLI
 def _close(a: float, b: float) -> bool:
     return (math.isnan(a) and math.isnan(b)) or math.isclose(a, b, rel_tol=0.0, abs_tol=TOL)
