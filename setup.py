@@ -35,6 +35,7 @@ setup(
             "reference_generator = egeso_smc_ros.nodes.reference_generator:main",
             "hardware_bridge = egeso_smc_ros.nodes.hardware_bridge:main",
             "recorder = egeso_smc_ros.nodes.recorder:main",
+            "composed = egeso_smc_ros.nodes.composed:main",
             "analyze = egeso_smc_ros.analyze:main",
             "compare = egeso_smc_ros.compare:main",
         ],

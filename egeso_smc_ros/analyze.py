@@ -161,8 +161,13 @@ def _names(contents: BagContents, topic: str) -> list[str]:
     return list(messages[0].msg.name) if messages else []
 
 
-def _run_from_truth(contents: BagContents, sc: Scenario, timing: str, notes: list[str]) -> LoopRun:
-    """The bringup's own assembly (loop_run.assemble) on the bag's messages."""
+def record_from_bag(path: Path | str, sc: Scenario) -> LoopRecord:
+    """What the bringup's monitor would have recorded, read from a bag of one of its runs
+    (ground_truth, setpoint, command and the simulator's last status)."""
+    return _record(read_bag(path, topics=("ground_truth", "setpoint", "command", "diagnostics")), sc)
+
+
+def _record(contents: BagContents, sc: Scenario) -> LoopRecord:
     names = _names(contents, "ground_truth")
     expected = (*sc.plant.state_names, "d", "w", "u_prev")
     missing = [n for n in expected if n not in names]
@@ -179,6 +184,12 @@ def _run_from_truth(contents: BagContents, sc: Scenario, timing: str, notes: lis
     for name, values in _statuses(contents):
         if name.endswith("plant_simulator"):
             record.plant_status = values
+    return record
+
+
+def _run_from_truth(contents: BagContents, sc: Scenario, timing: str, notes: list[str]) -> LoopRun:
+    """The bringup's own assembly (loop_run.assemble) on the bag's messages."""
+    record = _record(contents, sc)
     if not record.setpoint:
         raise AnalysisError(f"bag {contents.path}: no setpoint messages")
     if timing == "lockstep" and not record.command:

@@ -94,6 +94,7 @@ class BagWriter:
             raise BagError(f"bag {self.path}: cannot write: {exc.strerror}") from None
         self.storage = storage
         self.counts: dict[str, int] = {}
+        self.total = 0  # messages written, all topics
         self.topic_types: dict[str, str] = {}
         self._connections: dict[str, Any] = {}
         self.closed = False
@@ -112,6 +113,7 @@ class BagWriter:
         """Write one serialized (CDR) message, untouched, received at ``log_time_ns``."""
         self.writer.write(self._connections[topic], log_time_ns, data)
         self.counts[topic] += 1
+        self.total += 1
 
     def set_metadata(self, key: str, value: str) -> None:
         """A ``custom_data`` entry of metadata.yaml."""
@@ -198,6 +200,7 @@ class BagContents:
 def read_bag(path: Path | str, topics: Iterable[str] | None = None) -> BagContents:
     """Read a rosbag2 bag (a folder, or one .mcap/.db3 file), ours or ``ros2 bag record``'s.
 
+    ``topics``: only these (full names, or last name components such as ``ground_truth``).
     A bag whose writer never closed it (no metadata.yaml, mcap without footer) is read up to its
     last complete record and marked ``truncated``.
 
@@ -239,7 +242,11 @@ def read_bag(path: Path | str, topics: Iterable[str] | None = None) -> BagConten
 
 def _read_into(contents: BagContents, source: Path, wanted: set[str] | None) -> None:
     with AnyReader([source], default_typestore=jazzy_typestore()) as reader:
-        connections = [c for c in reader.connections if wanted is None or c.topic in wanted]
+        connections = [
+            c
+            for c in reader.connections
+            if wanted is None or c.topic in wanted or c.topic.rsplit("/", 1)[-1] in wanted
+        ]
         for conn in connections:
             contents.types[conn.topic] = conn.msgtype
             contents.topics.setdefault(conn.topic, [])

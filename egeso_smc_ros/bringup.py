@@ -1,14 +1,21 @@
-"""The main job: the closed loop over ROS topics, four nodes in four processes.
+"""The main job: the closed loop over ROS topics on the built-in simulator.
 
 Usage::
 
     python -m egeso_smc_ros.bringup --scenario slfm --controller proposed \\
-        [--mode lockstep|realtime] [--duration S] [--json FILE]
+        [--mode lockstep|realtime] [--duration S] [--layout composed|single|separate] [--json FILE]
 
-Starts plant_simulator, observer, controller and reference_generator as separate processes with
-the scenario's parameter file (config/ros/<scenario>.yaml), watches the run from a small monitor
-node, stops the nodes with SIGINT when the simulator reports the run complete, and prints the
-paper's indices and the loop figures (steps, missed periods, latency).
+Starts plant_simulator, observer, controller and reference_generator (and the recorder) in the
+chosen process layout with the scenario's parameter file (config/ros/<scenario>.yaml), stops the
+nodes with SIGINT when the simulator reports the run complete, and prints the paper's indices
+and the loop figures (steps, missed periods, latency). With a bag (the default) the run is read
+back from the bag, so what is printed is what was recorded.
+
+Process layouts (bench/bench_ros_loop.py measures them side by side):
+
+- ``composed`` (default): the four loop nodes in one process, the recorder in its own;
+- ``single``: the four loop nodes and the recorder in one process;
+- ``separate``: one process per node, as ``ros2 run`` starts them.
 """
 
 from __future__ import annotations
@@ -22,11 +29,13 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 
 from .core.errors import ConfigurationError, DesignError
 from .core.scenario import Scenario, find_scenario, load_scenario
@@ -34,6 +43,18 @@ from .loop_run import LoopRecord, LoopRun, assemble
 
 NODES = ("plant_simulator", "observer", "controller", "reference_generator")
 TIMINGS = ("lockstep", "realtime")
+LAYOUTS = ("composed", "single", "separate")
+
+
+def process_groups(layout: str, recorder: bool) -> list[tuple[str, ...]]:
+    """The nodes of each process of ``layout``; the recorder's process comes first."""
+    if layout not in LAYOUTS:
+        raise ConfigurationError(f"layout: unknown {layout!r} (known: {', '.join(LAYOUTS)})")
+    if layout == "separate":
+        return [("recorder",)] * recorder + [(n,) for n in NODES]
+    if layout == "single":
+        return [(*NODES, "recorder") if recorder else NODES]
+    return [("recorder",)] * recorder + [NODES]
 
 
 def ros_parameter_file(scenario: Scenario) -> Path | None:
@@ -47,46 +68,58 @@ def default_bag_name(scenario: str, controller: str) -> str:
     return f"{Path(scenario).stem}_{controller}_{datetime.now():%Y%m%d_%H%M%S}"
 
 
-def _overlay(
-    folder: Path, scenario: str, controller: str, timing: str, duration: float, bag: Path | None
-) -> Path:
-    """Parameters of this run, given per node name so that they win over the scenario file."""
-    shared = f"    scenario: {json.dumps(scenario)}\n    controller: {controller}\n    timing: {timing}\n"
-    # "/**/<node>" matches the node in any namespace (a bare "<node>" only at the root).
-    text = "".join(f"/**/{node}:\n  ros__parameters:\n{shared}" for node in (*NODES, "recorder"))
-    # The simulator waits for the monitor's ground_truth subscription (and the recorder's).
-    text = text.replace(
-        "/**/plant_simulator:\n  ros__parameters:\n",
-        f"/**/plant_simulator:\n  ros__parameters:\n    duration: {duration}\n"
-        f"    required_recorders: {1 if bag is None else 2}\n",
+def run_parameters(
+    scenario: str, controller: str, timing: str, duration: float, bag: Path | None, monitor: bool
+) -> dict[str, Any]:
+    """The parameters of this run as a ROS parameter file, by node name so that they win over
+    the scenario's file ("/**/<node>" matches the node in any namespace)."""
+    shared = {"scenario": scenario, "controller": controller, "timing": timing}
+    params: dict[str, Any] = {
+        f"/**/{node}": {"ros__parameters": dict(shared)} for node in (*NODES, "recorder")
+    }
+    # The simulator waits for the ground_truth subscribers: the monitor's and the recorder's.
+    params["/**/plant_simulator"]["ros__parameters"].update(
+        duration=float(duration), required_recorders=int(monitor) + int(bag is not None)
     )
     if bag is not None:
-        text = text.replace(
-            "/**/recorder:\n  ros__parameters:\n",
-            f"/**/recorder:\n  ros__parameters:\n    output: {json.dumps(str(bag))}\n",
-        )
+        params["/**/recorder"]["ros__parameters"]["output"] = str(bag)
+    return params
+
+
+def _overlay(
+    folder: Path, scenario: str, controller: str, timing: str, duration: float, bag: Path | None,
+    monitor: bool = True,
+) -> Path:
+    """:func:`run_parameters` written to ``folder/run.yaml``."""
     path = folder / "run.yaml"
-    path.write_text(text)
+    path.write_text(yaml.safe_dump(run_parameters(scenario, controller, timing, duration, bag, monitor)))
     return path
 
 
-def _monitor(record: LoopRecord, timing: str, context: object) -> tuple[Any, Callable[[], bool]]:
-    """A node that records ground truth, set points, commands and the simulator's status, and
-    the function that arms it (see ``arm``)."""
+@dataclass
+class _Monitor:
+    """The bringup's own node: /diagnostics always; the run's samples only without a bag."""
+
+    node: Any
+    arm: Callable[[], bool]
+
+
+def _monitor(record: LoopRecord, timing: str, context: object, samples: bool) -> _Monitor:
+    """A node that follows the nodes' /diagnostics (run start and end, published and recorded
+    counts) and, with ``samples``, records ground truth, set points and commands itself."""
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
 
-    from .nodes.common import DIAGNOSTICS_QOS, LOCKSTEP, recorded_qos, stamp_ns
+    from .nodes.messages import stamp_ns
+    from .nodes.parameters import LOCKSTEP
+    from .nodes.qos import DIAGNOSTICS_QOS, recorded_qos
 
     node = Node("bringup_monitor", context=context, start_parameter_services=False)
     qos = recorded_qos()
 
     def on_truth(msg: JointState) -> None:
         record.truth[stamp_ns(msg.header.stamp)] = np.array(msg.position, dtype=float)
-        record.last_wall = time.monotonic()
-        if record.first_wall is None:
-            record.first_wall = record.last_wall
 
     def on_setpoint(msg: JointState) -> None:
         record.setpoint[stamp_ns(msg.header.stamp)] = float(msg.position[0])
@@ -96,17 +129,22 @@ def _monitor(record: LoopRecord, timing: str, context: object) -> tuple[Any, Cal
 
     def on_diagnostics(msg: DiagnosticArray) -> None:
         for status in msg.status:
-            record.note_status(status.name, {kv.key: kv.value for kv in status.values})
+            values = {kv.key: kv.value for kv in status.values}
+            record.note_status(status.name, values)
             if status.name.endswith("plant_simulator"):
-                record.plant_status = {kv.key: kv.value for kv in status.values}
-                record.finished = record.plant_status.get("finished") == "True"
+                record.plant_status = values
+                record.finished = values.get("finished") == "True"
+                if record.first_wall is None and values.get("started") == "True":
+                    record.first_wall = time.monotonic()
 
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, DIAGNOSTICS_QOS)
+    if not samples:
+        return _Monitor(node, lambda: True)
     # recorded_qos: samples published before a match completes, or while this process lags, arrive.
     setpoint_sub = node.create_subscription(JointState, "setpoint", on_setpoint, qos)
     command_sub = None
     if timing == LOCKSTEP:  # in real time u comes from ground_truth's u_prev (one delivery fewer)
         command_sub = node.create_subscription(JointState, "command", on_command, qos)
-    node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, DIAGNOSTICS_QOS)
 
     def arm() -> bool:
         """Subscribe to ground_truth once the other recordings are matched: the simulator waits
@@ -118,7 +156,7 @@ def _monitor(record: LoopRecord, timing: str, context: object) -> tuple[Any, Cal
             record.armed = True
         return record.armed
 
-    return node, arm
+    return _Monitor(node, arm)
 
 
 def run_closed_loop(
@@ -129,19 +167,22 @@ def run_closed_loop(
     timeout: float | None = None,
     log_dir: Path | None = None,
     bag: Path | None = None,
+    layout: str = "composed",
 ) -> LoopRun:
-    """Run the four nodes as four processes and return what the monitor recorded.
+    """Run the loop in the processes of ``layout`` and return the run.
 
-    With ``bag`` a fifth process, the recorder, writes every loop topic into that rosbag2
-    folder; it is stopped first, once it has recorded every message the nodes report published.
+    With ``bag`` the recorder writes every loop topic into that rosbag2 folder; it is stopped
+    first, once it has recorded every message the nodes report published, and the run returned
+    is read back from the bag. Without, the bringup's monitor subscribes to the samples itself.
 
     Raises
     ------
     ConfigurationError
-        For an unknown scenario or controller, or a bag path that exists already (checked before
-        anything starts).
+        For an unknown scenario, controller or layout, or a bag path that exists already
+        (checked before anything starts).
     RuntimeError
-        If a node exits early or the run does not complete within ``timeout``.
+        If a node exits early, the run does not complete within ``timeout``, or the recording
+        is incomplete.
     """
     import rclpy
 
@@ -149,6 +190,7 @@ def run_closed_loop(
     scenario.controller_spec(controller)
     if timing not in TIMINGS:
         raise ConfigurationError(f"mode: unknown {timing!r} (known: {', '.join(TIMINGS)})")
+    groups = process_groups(layout, bag is not None)
     duration = scenario.horizon if duration is None else float(duration)
     if not duration > 0:
         raise ConfigurationError(f"duration: must be positive, got {duration}")
@@ -160,36 +202,57 @@ def run_closed_loop(
         folder = Path(tmp)
         logs = log_dir or folder
         logs.mkdir(parents=True, exist_ok=True)
-        overlay = _overlay(folder, str(find_scenario(scenario_name)), controller, timing, duration, bag)
+        source = str(find_scenario(scenario_name))
+        overlay = _overlay(folder, source, controller, timing, duration, bag, monitor=bag is None)
         base = ros_parameter_file(scenario)
         files = [str(base)] if base else []
         context = rclpy.Context()
         rclpy.init(context=context, args=[])
-        from .nodes.executor import LoopExecutor
+        from .nodes.runner import loop_executor
 
         monitor = None
         procs: dict[str, subprocess.Popen[bytes]] = {}
         try:
-            monitor, arm = _monitor(record, timing, context)
-            for name in ("recorder", *NODES) if bag is not None else NODES:
-                args = [sys.executable, "-m", f"egeso_smc_ros.nodes.{name}", "--ros-args"]
-                for f in [*files, str(overlay)]:
-                    args += ["--params-file", f]
+            monitor = _monitor(record, timing, context, samples=bag is None)
+            for group in groups:
+                name = "+".join(group)
                 with open(logs / f"{name}.log", "wb") as log:
-                    procs[name] = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT)
-            executor = LoopExecutor(monitor, wake_period=0.05)
+                    procs[name] = subprocess.Popen(
+                        node_command(group, [*files, str(overlay)]), stdout=log, stderr=subprocess.STDOUT
+                    )
+            executor = loop_executor(context)
+            executor.add_node(monitor.node)
             deadline = time.monotonic() + timeout
-            _spin_until(executor, arm, record, procs, deadline, logs, timing)
+            _spin_until(executor, monitor.arm, record, procs, deadline, logs, timing, bag is None)
             if bag is not None:
                 _wait_for_recorder(executor, record)
         finally:
             # The recorder first, while its publishers are still up; it takes what is pending.
-            exit_codes = _stop({k: v for k, v in procs.items() if k == "recorder"}, grace=15.0)
-            exit_codes.update(_stop({k: v for k, v in procs.items() if k != "recorder"}))
+            with_recorder = {k: v for k, v in procs.items() if "recorder" in k}
+            exit_codes = _stop(with_recorder, grace=15.0)
+            exit_codes.update(_stop({k: v for k, v in procs.items() if k not in with_recorder}))
             if monitor is not None:
-                monitor.destroy_node()
+                monitor.node.destroy_node()
             rclpy.try_shutdown(context=context)
+    if bag is not None:
+        from .analyze import record_from_bag
+
+        recorded = record_from_bag(bag, scenario)
+        recorded.plant_status = record.plant_status or recorded.plant_status
+        recorded.run_wall, recorded.cpu_percent = record.run_wall, record.cpu_percent
+        record = recorded
     return assemble(record, scenario, exit_codes, timing)
+
+
+def node_command(group: tuple[str, ...], param_files: list[str]) -> list[str]:
+    """The command line of one process: a node's own module alone, else the composed runner."""
+    if len(group) == 1:
+        args = [sys.executable, "-m", f"egeso_smc_ros.nodes.{group[0]}", "--ros-args"]
+    else:
+        args = [sys.executable, "-m", "egeso_smc_ros.nodes.composed", *group, "--ros-args"]
+    for f in param_files:
+        args += ["--params-file", f]
+    return args
 
 
 def _spin_until(
@@ -200,9 +263,10 @@ def _spin_until(
     deadline: float,
     logs: Path,
     timing: str,
+    samples: bool,
 ) -> None:
-    """Spin the monitor until the simulator says the run is complete; CPU use of each node
-    between the first sample and the end goes into ``record.cpu_percent``."""
+    """Spin the monitor until the simulator says the run is complete; CPU use of each process
+    between the start of the run and its end goes into ``record.cpu_percent``."""
     from rclpy.executors import ExternalShutdownException
 
     cpu_start: dict[str, float] = {}
@@ -211,7 +275,7 @@ def _spin_until(
         if not cpu_start and record.first_wall is not None:
             cpu_start = {name: cpu_seconds(p.pid) for name, p in procs.items()}
         try:
-            executor.spin_once()
+            executor.spin_once(timeout_sec=0.05)
         except ExternalShutdownException:
             raise RuntimeError("interrupted") from None
         for name, proc in procs.items():
@@ -221,16 +285,19 @@ def _spin_until(
                 raise RuntimeError(f"{name} exited early with status {code}: {' | '.join(tail)}")
         if time.monotonic() > deadline:
             raise RuntimeError("the run did not complete in time (see the node logs)")
-    # The final status can overtake the last samples (another topic): wait for them.
-    settle = time.monotonic() + 3.0
-    while not record.complete(timing) and time.monotonic() < settle:
-        executor.spin_once()
-    span = (record.last_wall or 0.0) - (record.first_wall or 0.0)
-    if cpu_start and span > 0:
-        record.cpu_percent = {
-            name: 100.0 * (cpu_seconds(p.pid) - cpu_start[name]) / span for name, p in procs.items()
-        }
-    record.run_wall = span
+    cpu_end = {name: cpu_seconds(p.pid) for name, p in procs.items()}
+    try:
+        record.run_wall = float(record.plant_status.get("run_wall_s", "nan"))
+    except ValueError:
+        record.run_wall = float("nan")
+    if cpu_start and record.first_wall is not None:
+        span = time.monotonic() - record.first_wall
+        record.cpu_percent = {name: 100.0 * (cpu_end[name] - cpu_start[name]) / span for name in procs}
+    if samples:
+        # The final status can overtake the last samples (another topic): wait for them.
+        settle = time.monotonic() + 3.0
+        while not record.complete(timing) and time.monotonic() < settle:
+            executor.spin_once(timeout_sec=0.05)
 
 
 def _wait_for_recorder(executor: Any, record: LoopRecord, timeout: float = 30.0) -> None:
@@ -239,7 +306,7 @@ def _wait_for_recorder(executor: Any, record: LoopRecord, timeout: float = 30.0)
     end = time.monotonic() + timeout
     behind = record.recorder_behind()
     while behind and time.monotonic() < end:
-        executor.spin_once()
+        executor.spin_once(timeout_sec=0.05)
         behind = record.recorder_behind()
     if behind:
         print(f"bringup: the recorder is behind after {timeout:.0f} s: {behind}", file=sys.stderr)
@@ -255,7 +322,7 @@ def cpu_seconds(pid: int) -> float:
 
 
 def _stop(procs: dict[str, subprocess.Popen[bytes]], grace: float = 2.0) -> dict[str, int | None]:
-    """SIGINT every node, wait up to ``grace`` s, then SIGKILL what is left."""
+    """SIGINT every process, wait up to ``grace`` s, then SIGKILL what is left."""
     for proc in procs.values():
         if proc.poll() is None:
             proc.send_signal(signal.SIGINT)
@@ -286,13 +353,22 @@ def main(argv: list[str] | None = None) -> int:
         help="record a bag into <bag-dir>/<scenario>_<controller>_<start time> (default: out/bags)",
     )
     parser.add_argument("--no-bag", action="store_true", help="record no bag")
+    parser.add_argument(
+        "--layout", choices=LAYOUTS, default="composed", help="process layout (default: composed)"
+    )
     args = parser.parse_args(argv)
     os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
     bag = None if args.no_bag else args.bag_dir / default_bag_name(args.scenario, args.controller)
     try:
         started = time.monotonic()
         result = run_closed_loop(
-            args.scenario, args.controller, args.mode, args.duration, log_dir=args.logs, bag=bag
+            args.scenario,
+            args.controller,
+            args.mode,
+            args.duration,
+            log_dir=args.logs,
+            bag=bag,
+            layout=args.layout,
         )
         wall = time.monotonic() - started
         scenario = load_scenario(args.scenario)
@@ -302,7 +378,7 @@ def main(argv: list[str] | None = None) -> int:
     indices = result.indices(scenario.transient_end)
     loop = {**result.loop, "wall_time_s": wall}
     print(
-        f"{scenario.name} / {scenario.label(args.controller)} over ROS ({args.mode}), "
+        f"{scenario.name} / {scenario.label(args.controller)} over ROS ({args.mode}, {args.layout}), "
         f"{result.t[-1]:.3f} s, {len(result.t)} samples"
     )
     for key in ("IAE", "ISE", "ITAE", "ITSE", "control_ITAE"):

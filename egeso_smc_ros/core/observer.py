@@ -69,6 +69,13 @@ class Estimate:
         )
 
 
+def estimate_names(state_names: tuple[str, ...], k_d: int) -> tuple[str, ...]:
+    """Names of the estimate vector (the ROS ``estimate`` message): x-hat, then d-hat, d-hat',
+    d-hat'' ... (``d_hat``, ``d_dot_hat``, ``d_ddot_hat``), then the rate of d-hat."""
+    derivs = ["d"] + [f"d_{'d' * j}ot" for j in range(1, k_d + 1)]
+    return (*(f"{n}_hat" for n in state_names), *(f"{d}_hat" for d in derivs), "d_hat_rate")
+
+
 class ExtendedStateObserver:
     """x_g' = A_g x_g + B_g u + L_g (y - C_g x_g) (eq. 7), with an exact sampled-data step.
 

@@ -182,6 +182,8 @@ def example2() -> LinearPlant:
 
 
 SLFM_STATE_NAMES = ("theta", "alpha", "theta_dot", "alpha_dot")
+#: The SLFM's joints in sensor_msgs/JointState: servo = theta, tip = alpha (REP-103 rad, rad/s).
+SLFM_JOINTS = ("servo", "tip")
 
 
 def slfm() -> LinearPlant:

@@ -17,41 +17,34 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
 from ..core.errors import ConfigurationError, DesignError
-from ..core.observer import Estimate
+from ..core.observer import Estimate, estimate_names
 from ..core.sampled import SampledController, period_ns, stamp_seconds
 from ..core.scenario import build_controller
-from .common import (
-    DIAGNOSTICS_QOS,
-    ERROR,
-    LOCKSTEP,
-    OK,
-    WARN,
+from .diagnostics import ERROR, OK, WARN, Diagnostics, SampleStats, ThrottledLog
+from .messages import (
+    JointReader,
+    JointStateMessage,
     RecordedPublisher,
-    SampleStats,
-    ThrottledLog,
-    check_float,
-    declare_loop_parameters,
-    declare_output_joint,
-    declare_string,
-    diagnostic_array,
-    diagnostic_stamp,
-    float_descriptor,
-    joint_state,
-    loop_qos,
     published_counts,
-    read_joint_state,
-    run_node,
-    stamp_ns,
     steady_clock,
 )
-from .observer import estimate_names
+from .parameters import (
+    LOCKSTEP,
+    check_float,
+    declare_float,
+    declare_loop_parameters,
+    declare_string,
+    default_output_joint,
+    float_descriptor,
+)
+from .qos import loop_subscription_qos
+from .runner import run_node
 
 #: Tuning gains that may be changed at run time, with their ranges.
 GAIN_RANGES = {"k_s": (1e-6, 1e5), "alpha": (1e-6, 1e5), "eta": (0.0, 1e5), "c1": (1e-6, 1e5)}
@@ -72,12 +65,14 @@ def tuned_spec(spec: Mapping[str, Any], gains: Mapping[str, Any]) -> dict[str, A
 class ControllerNode(Node):
     """Runs :class:`~egeso_smc_ros.core.sampled.SampledController` on each estimate."""
 
-    def __init__(self) -> None:
-        super().__init__("controller")
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(kwargs.pop("node_name", "controller"), **kwargs)
         self.scenario, self.key, self.timing, self.dt = declare_loop_parameters(self)
         self.spec = self.scenario.controller_spec(self.key)
         plant = self.scenario.plant
-        self.output_joint = declare_output_joint(self, plant.state_names, "joint name of y and r")
+        self.output_joint = declare_string(
+            self, "output_joint", default_output_joint(plant.state_names), "joint name of y and r"
+        )
         self.input_joint = declare_string(self, "input_joint", "motor", "joint name of the voltage command")
         self.gains = self.declare_gains()
         observer, controller, _ = build_controller(plant, self.scenario.saturation, self.spec)
@@ -85,20 +80,24 @@ class ControllerNode(Node):
         self.dt_ns = period_ns(self.dt)
         self.estimate_names = estimate_names(plant.state_names, observer.k_d)
         self.n = plant.n
-        reliable = self.timing == LOCKSTEP
-        qos = loop_qos(reliable, depth=100 if reliable else 5)
+        qos = loop_subscription_qos(self.timing == LOCKSTEP)
         self.pub_command = RecordedPublisher(self, JointState, "command")
         self.pub_state = RecordedPublisher(self, JointState, "controller_state")
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
-        self.create_subscription(JointState, "estimate", self.on_estimate, qos)
-        self.create_subscription(JointState, "setpoint", self.on_setpoint, qos)
+        self.msg_command = JointStateMessage((self.input_joint,))
+        self.msg_state = JointStateMessage(STATE_NAMES)
+        self.estimate_reader = JointReader(self.estimate_names)
+        self.setpoint_reader = JointReader((self.output_joint,))
+        self.diagnostics = Diagnostics(self, "controller", self.timing)
+        # Raw: the bytes are decoded here (messages.py says why).
+        self.create_subscription(JointState, "estimate", self.on_estimate, qos, raw=True)
+        self.create_subscription(JointState, "setpoint", self.on_setpoint, qos, raw=True)
         self.add_on_set_parameters_callback(self.on_set_parameters)
         self.log = ThrottledLog(self)
         self.setpoints: dict[int, float] = {}
         self.latest_r: float | None = None
         self.pending: dict[int, Estimate] = {}
         self.last_ns: int | None = None
-        self.last_command: JointState | None = None
+        self.last_u: float | None = None
         self.saturated = False
         self.sigma = float("nan")
         self.faults: list[str] = []
@@ -114,7 +113,7 @@ class ControllerNode(Node):
         for name, (low, high) in GAIN_RANGES.items():
             source = surface if name == "c1" else self.spec
             if name in source:
-                gains[name] = declare_float_gain(self, name, source[name], low, high)
+                gains[name] = declare_float(self, name, source[name], low, high, f"tuning gain {name}")
         if "c" in surface:
             self.declare_parameter(
                 "c",
@@ -159,13 +158,14 @@ class ControllerNode(Node):
         return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------ inputs
-    def on_setpoint(self, msg: JointState) -> None:
+    def on_setpoint(self, data: bytes) -> None:
         try:
-            r = float(read_joint_state(msg, (self.output_joint,), "position")[0])
+            msg = self.setpoint_reader.decode(data)
+            r = self.setpoint_reader.read_one(msg, "position")
         except ValueError as exc:
             self.log.warn("setpoint", f"setpoint: dropped ({exc})")
             return
-        ns = stamp_ns(msg.header.stamp)
+        ns = msg.stamp_ns
         self.latest_r = r
         if self.timing == LOCKSTEP:
             if self.last_ns is not None and ns <= self.last_ns:
@@ -174,16 +174,17 @@ class ControllerNode(Node):
             if ns in self.pending:
                 self.answer(ns, self.pending.pop(ns), r)
 
-    def on_estimate(self, msg: JointState) -> None:
+    def on_estimate(self, data: bytes) -> None:
         try:
-            values = read_joint_state(msg, self.estimate_names, "position")
+            msg = self.estimate_reader.decode(data)
+            values = np.array(self.estimate_reader.read(msg, "position"))
         except ValueError as exc:
             self.log.warn("estimate", f"estimate: dropped ({exc})")
             return
-        ns = stamp_ns(msg.header.stamp)
+        ns = msg.stamp_ns
         if self.last_ns is not None and ns <= self.last_ns:
-            if ns == self.last_ns and self.last_command is not None:
-                self.pub_command.publish(self.last_command)  # a re-sent sample: answer it again
+            if ns == self.last_ns and self.last_u is not None:  # a re-sent sample: answer it again
+                self.pub_command.publish(self.msg_command.encode(ns, effort=(self.last_u,)))
             return
         est = Estimate(values[: self.n], values[self.n : -1], float(values[-1]))
         if self.timing == LOCKSTEP:
@@ -194,7 +195,7 @@ class ControllerNode(Node):
         else:
             if self.latest_r is None:
                 self.log.warn("no_setpoint", "no set point received yet: holding 0 V")
-                self.pub_command.publish(joint_state(ns, (self.input_joint,), effort=(0.0,)))
+                self.pub_command.publish(self.msg_command.encode(ns, effort=(0.0,)))
                 return
             r = self.latest_r
         self.answer(ns, est, r)
@@ -212,13 +213,12 @@ class ControllerNode(Node):
         if not np.isfinite(u):
             self.fault("control law gave a non-finite voltage: sending 0 V")
             u = 0.0
-        command = joint_state(ns, (self.input_joint,), effort=(u,))
-        self.pub_command.publish(command)
+        self.pub_command.publish(self.msg_command.encode(ns, effort=(u,)))
         self.stats.add(time.perf_counter() - start)
         if self.pub_state.get_subscription_count():
             state = (u, out.u_unsaturated, out.sigma, out.sigma_star, float(out.saturated))
-            self.pub_state.publish(joint_state(ns, STATE_NAMES, state))
-        self.last_ns, self.last_command = ns, command
+            self.pub_state.publish(self.msg_state.encode(ns, state))
+        self.last_ns, self.last_u = ns, u
         # Drop set points of samples that are now in the past.
         for old in [k for k in self.setpoints if k <= ns]:
             del self.setpoints[old]
@@ -243,20 +243,7 @@ class ControllerNode(Node):
             "dropped_messages": sum(self.log.counts.values()),
             **{f"gain_{k}": v for k, v in self.gains.items()},
         }
-        self.pub_diag.publish(
-            diagnostic_array(
-                diagnostic_stamp(self, self.timing, self.last_ns),
-                "egeso_smc_ros: controller",
-                level,
-                message,
-                values,
-            )
-        )
-
-
-def declare_float_gain(node: Node, name: str, default: Any, low: float, high: float) -> float:
-    node.declare_parameter(name, float(default), float_descriptor(f"tuning gain {name}", low, high))
-    return check_float(name, node.get_parameter(name).value, low, high)
+        self.diagnostics.publish(level, message, values, self.last_ns)
 
 
 def main(args: list[str] | None = None) -> int:

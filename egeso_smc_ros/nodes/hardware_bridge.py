@@ -30,8 +30,8 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -39,33 +39,22 @@ from std_msgs.msg import Bool, Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
 from ..core.errors import ConfigurationError
+from ..core.plant import SLFM_JOINTS
 from ..core.safety import COMMAND_TIMEOUT, MEASUREMENT_STALE, SafetyLayer, SafetyLimits
 from ..core.sampled import NANOSECONDS
-from .common import (
-    DIAGNOSTICS_QOS,
-    ERROR,
-    LOCKSTEP,
-    OK,
-    TIMING_MODES,
-    WARN,
+from .diagnostics import ERROR, OK, WARN, Diagnostics, ThrottledLog
+from .messages import (
+    JointReader,
+    JointStateMessage,
     RecordedPublisher,
-    ThrottledLog,
-    declare_bool,
-    declare_float,
-    declare_string,
-    diagnostic_array,
-    joint_state,
-    loop_qos,
-    ns_stamp,
     published_counts,
-    read_joint_state,
-    run_node,
     stamp_ns,
     steady_clock,
 )
+from .parameters import LOCKSTEP, TIMING_MODES, declare_bool, declare_float, declare_string
+from .qos import loop_qos, loop_subscription_qos
+from .runner import run_node
 
-#: Joint names of the SLFM in joint_states: servo = theta, tip = alpha (as the simulator).
-SLFM_JOINTS = ("servo", "tip")
 #: Where measurement's effort (the voltage applied over the last period) comes from.
 APPLIED_VOLTAGE = ("driver_effort", "forwarded")
 COMMAND_TYPES = ("float64_multi_array", "float64")
@@ -97,14 +86,14 @@ class Calibration:
 def joint_values(msg: JointState, names: tuple[str, ...], field: str) -> list[float]:
     """Values of ``field`` for ``names``, non-finite values passed on (the safety layer judges
     them); ValueError for unknown names or a length that differs from ``name``."""
-    return read_joint_state(msg, names, field, require_finite=False).tolist()
+    return JointReader(names).read(msg, field, require_finite=False)
 
 
 class HardwareBridge(Node):
     """Driver JointState -> ``measurement``; ``command`` -> safety layer -> driver command."""
 
-    def __init__(self) -> None:
-        super().__init__("hardware_bridge")
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(kwargs.pop("node_name", "hardware_bridge"), **kwargs)
         self.timing = declare_string(
             self, "timing", "realtime", "realtime (hardware) or lockstep", TIMING_MODES
         )
@@ -145,7 +134,7 @@ class HardwareBridge(Node):
         )
 
         lockstep = self.timing == LOCKSTEP
-        qos = loop_qos(lockstep, depth=100 if lockstep else 5)
+        qos = loop_subscription_qos(lockstep)
         # As the simulator's recorded topics: a late or lagging recorder loses no sample.
         self.pub_measurement = RecordedPublisher(self, JointState, "measurement")
         self.pub_joint_states = (
@@ -156,7 +145,9 @@ class HardwareBridge(Node):
         self.pub_driver = self.create_publisher(
             msg_type, command_topic, loop_qos(True, depth=100 if lockstep else 5)
         )
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
+        self.diagnostics = Diagnostics(self, "hardware_bridge", self.timing, "hardware")
+        self.msg_measurement = JointStateMessage((self.output_joint,))
+        self.msg_joint_states = JointStateMessage(SLFM_JOINTS)
         # Best effort in real time accepts a reliable or best-effort driver publisher.
         self.create_subscription(JointState, state_topic, self.on_driver_state, qos)
         self.create_subscription(JointState, "command", self.on_command, qos)
@@ -298,7 +289,7 @@ class HardwareBridge(Node):
             # The observer sees what the simulator gives it: theta, and the voltage the driver held
             # over the period that ended at this sample.
             applied = self.voltage_applied(msg)
-            self.pub_measurement.publish(joint_state(ns, (self.output_joint,), (theta,), effort=(applied,)))
+            self.pub_measurement.publish(self.msg_measurement.fill(ns, (theta,), effort=(applied,)))
         if self.pub_joint_states is not None and self.pub_joint_states.get_subscription_count():
             velocity: tuple[float, ...] = ()
             try:
@@ -310,7 +301,7 @@ class HardwareBridge(Node):
                     )
             except ValueError:
                 velocity = ()
-            self.pub_joint_states.publish(joint_state(ns, SLFM_JOINTS, (theta, alpha), velocity))
+            self.pub_joint_states.publish(self.msg_joint_states.fill(ns, (theta, alpha), velocity))
         if self.handle_events():
             self.publish_diagnostics()
 
@@ -442,17 +433,7 @@ class HardwareBridge(Node):
             **{f"reaction {key}_s": s for key, s in self.reaction.items()},
             **{f"reaction {key}_tick_gap_s": s for key, s in self.reaction_tick_gap.items()},
         }
-        stamp = ns_stamp(self.last_sample_ns) if self.timing == LOCKSTEP and self.last_sample_ns else None
-        self.pub_diag.publish(
-            diagnostic_array(
-                stamp or self.get_clock().now().to_msg(),
-                "egeso_smc_ros: hardware_bridge",
-                LEVELS[status.level],
-                message,
-                values,
-                "hardware",
-            )
-        )
+        self.diagnostics.publish(LEVELS[status.level], message, values, self.last_sample_ns or None)
 
 
 def main(args: list[str] | None = None) -> int:

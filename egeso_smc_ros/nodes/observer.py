@@ -9,51 +9,38 @@ comes from the scenario entry of the ``controller`` parameter, so observer and c
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
+from ..core.observer import estimate_names
 from ..core.sampled import SampledObserver, period_ns, stamp_seconds
-from .common import (
-    DIAGNOSTICS_QOS,
-    LOCKSTEP,
-    OK,
-    WARN,
+from .diagnostics import OK, WARN, Diagnostics, SampleStats, ThrottledLog
+from .messages import (
+    JointReader,
+    JointStateMessage,
     RecordedPublisher,
-    SampleStats,
-    ThrottledLog,
-    declare_float,
-    declare_loop_parameters,
-    declare_output_joint,
-    diagnostic_array,
-    diagnostic_stamp,
-    joint_state,
-    loop_qos,
     published_counts,
-    read_joint_state,
-    run_node,
-    stamp_ns,
     steady_clock,
 )
-
-
-def estimate_names(state_names: tuple[str, ...], k_d: int) -> tuple[str, ...]:
-    """Names in the estimate message: x-hat, then d, d_dot, d_ddot..., then d_rate."""
-    derivs = ["d"] + [f"d_{'d' * j}ot" for j in range(1, k_d + 1)]
-    return (*(f"{n}_hat" for n in state_names), *(f"{d}_hat" for d in derivs), "d_hat_rate")
+from .parameters import LOCKSTEP, declare_float, declare_loop_parameters, declare_string, default_output_joint
+from .qos import loop_subscription_qos
+from .runner import run_node
 
 
 class ObserverNode(Node):
     """Runs :class:`~egeso_smc_ros.core.sampled.SampledObserver` on each measurement."""
 
-    def __init__(self) -> None:
-        super().__init__("observer")
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(kwargs.pop("node_name", "observer"), **kwargs)
         self.scenario, self.key, self.timing, self.dt = declare_loop_parameters(self)
         loop = self.scenario.build_loop(self.key)
         plant = self.scenario.plant
-        self.output_joint = declare_output_joint(self, plant.state_names, "joint name of y")
+        self.output_joint = declare_string(
+            self, "output_joint", default_output_joint(plant.state_names), "joint name of y"
+        )
         self.innovation_limit = declare_float(
             self,
             "innovation_limit",
@@ -65,14 +52,16 @@ class ObserverNode(Node):
         self.observer = SampledObserver(loop.observer, loop.x_hat0, self.dt)
         self.dt_ns = period_ns(self.dt)
         self.names = estimate_names(plant.state_names, loop.observer.k_d)
-        reliable = self.timing == LOCKSTEP
-        qos = loop_qos(reliable, depth=100 if reliable else 5)
+        qos = loop_subscription_qos(self.timing == LOCKSTEP)
         self.pub_estimate = RecordedPublisher(self, JointState, "estimate")
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
-        self.create_subscription(JointState, "measurement", self.on_measurement, qos)
+        self.msg_estimate = JointStateMessage(self.names)
+        self.measurement_reader = JointReader((self.output_joint,))
+        self.diagnostics = Diagnostics(self, "observer", self.timing)
+        # Raw: the bytes are decoded here (messages.py says why).
+        self.create_subscription(JointState, "measurement", self.on_measurement, qos, raw=True)
         self.log = ThrottledLog(self)
         self.last_ns: int | None = None
-        self.last_msg: JointState | None = None
+        self.last_values: list[float] = []
         self.innovation = 0.0
         self.stats = SampleStats()
         self.create_timer(1.0, self.publish_diagnostics, clock=steady_clock())
@@ -81,17 +70,18 @@ class ObserverNode(Node):
             f"{np.round(np.linalg.eigvals(loop.observer.F), 3).tolist()}"
         )
 
-    def on_measurement(self, msg: JointState) -> None:
+    def on_measurement(self, data: bytes) -> None:
         try:
-            y = float(read_joint_state(msg, (self.output_joint,), "position")[0])
-            u_prev = float(read_joint_state(msg, (self.output_joint,), "effort")[0])
+            msg = self.measurement_reader.decode(data)
+            y = self.measurement_reader.read_one(msg, "position")
+            u_prev = self.measurement_reader.read_one(msg, "effort")
         except ValueError as exc:
             self.log.warn("measurement", f"measurement: dropped ({exc})")
             return
-        ns = stamp_ns(msg.header.stamp)
+        ns = msg.stamp_ns
         if self.last_ns is not None and ns <= self.last_ns:
-            if ns == self.last_ns and self.last_msg is not None:
-                self.pub_estimate.publish(self.last_msg)  # a re-sent sample: answer it again
+            if ns == self.last_ns and self.last_values:  # a re-sent sample: answer it again
+                self.pub_estimate.publish(self.msg_estimate.encode(ns, self.last_values))
             return
         start = time.perf_counter()
         gap = (
@@ -103,11 +93,11 @@ class ObserverNode(Node):
         if not (np.all(np.isfinite(est.x_hat)) and np.all(np.isfinite(est.d_hat))):
             self.log.warn("diverged", "observer state is non-finite: not publishing")
             return
-        out = joint_state(ns, self.names, (*est.x_hat, *est.d_hat, est.d_hat_rate))
-        self.pub_estimate.publish(out)
+        values = [*est.x_hat.tolist(), *est.d_hat.tolist(), float(est.d_hat_rate)]
+        self.pub_estimate.publish(self.msg_estimate.encode(ns, values))
         self.stats.add(time.perf_counter() - start)
         self.innovation = y - float(self.scenario.plant.C[0] @ est.x_hat)
-        self.last_ns, self.last_msg = ns, out
+        self.last_ns, self.last_values = ns, values
 
     def publish_diagnostics(self) -> None:
         unhealthy = self.innovation_limit > 0 and abs(self.innovation) > self.innovation_limit
@@ -126,15 +116,7 @@ class ObserverNode(Node):
             **published_counts(self.pub_estimate),
             "dropped_messages": sum(self.log.counts.values()),
         }
-        self.pub_diag.publish(
-            diagnostic_array(
-                diagnostic_stamp(self, self.timing, self.last_ns),
-                "egeso_smc_ros: observer",
-                level,
-                message,
-                values,
-            )
-        )
+        self.diagnostics.publish(level, message, values, self.last_ns)
 
 
 def main(args: list[str] | None = None) -> int:

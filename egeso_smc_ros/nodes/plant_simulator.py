@@ -15,53 +15,43 @@ Timing:
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
-from ..core.plant import SLFM_STATE_NAMES
+from ..core.plant import SLFM_JOINTS, SLFM_STATE_NAMES
 from ..core.safety import SafetyLayer, SafetyLimits
 from ..core.sampled import SampledPlant, period_ns, stamp_seconds
-from .common import (
-    CLOCK_PUBLISHER_QOS,
-    DIAGNOSTICS_QOS,
-    ERROR,
-    LOCKSTEP,
-    OK,
-    WARN,
+from .diagnostics import ERROR, OK, WARN, Diagnostics, RollingStats, SampleStats, ThrottledLog
+from .messages import (
+    JointReader,
+    JointStateMessage,
     RecordedPublisher,
-    RollingStats,
-    SampleStats,
-    ThrottledLog,
-    declare_bool,
-    declare_float,
-    declare_loop_parameters,
-    declare_output_joint,
-    declare_string,
-    diagnostic_array,
-    diagnostic_stamp,
-    joint_state,
-    loop_qos,
-    ns_stamp,
+    encode_clock,
     published_counts,
-    read_joint_state,
-    run_node,
-    stamp_ns,
     steady_clock,
 )
-
-#: Joint names of the SLFM in joint_states: servo = theta, tip = alpha (REP-103 rad, rad/s).
-SLFM_JOINTS = ("servo", "tip")
+from .parameters import (
+    LOCKSTEP,
+    declare_bool,
+    declare_float,
+    declare_int,
+    declare_loop_parameters,
+    declare_string,
+    default_output_joint,
+)
+from .qos import CLOCK_PUBLISHER_QOS, loop_subscription_qos
+from .runner import run_node
 
 
 class PlantSimulator(Node):
     """Simulated plant node; the physics is :class:`~egeso_smc_ros.core.sampled.SampledPlant`."""
 
-    def __init__(self) -> None:
-        super().__init__("plant_simulator")
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(kwargs.pop("node_name", "plant_simulator"), **kwargs)
         self.scenario, _, self.timing, self.dt = declare_loop_parameters(self)
         plant = self.scenario.plant
         self.saturation = self.scenario.saturation
@@ -86,10 +76,10 @@ class PlantSimulator(Node):
             600.0,
             "lockstep: warn and re-send a sample after this long [s]",
         )
-        substeps = int(
-            declare_float(self, "plant_substeps", 1, 1, 1000, "RK4 steps per sample", read_only=True)
+        substeps = declare_int(self, "plant_substeps", 1, 1, 1000, "RK4 steps per sample")
+        self.output_joint = declare_string(
+            self, "output_joint", default_output_joint(plant.state_names), "joint name of y"
         )
-        self.output_joint = declare_output_joint(self, plant.state_names, "joint name of y")
         self.input_joint = declare_string(self, "input_joint", "motor", "joint name of the voltage command")
         self.use_disturbance = declare_bool(
             self, "use_disturbance_topic", True, "take the external disturbance w from the disturbance topic"
@@ -100,25 +90,33 @@ class PlantSimulator(Node):
             True,
             "lockstep: start only once observer, controller and generator are up",
         )
-        self.required_recorders = int(
-            declare_float(
-                self,
-                "required_recorders",
-                0,
-                0,
-                100,
-                "lockstep: also wait for this many ground_truth subscribers (recorders)",
-                read_only=True,
-            )
+        self.required_recorders = declare_int(
+            self,
+            "required_recorders",
+            0,
+            0,
+            100,
+            "lockstep: also wait for this many ground_truth subscribers (recorders)",
+        )
+        self.exit_when_finished = declare_bool(
+            self,
+            "exit_when_finished",
+            False,
+            "stop the process once the run of `duration` is complete (what a launch with a duration expects)",
         )
         self.is_slfm = plant.state_names == SLFM_STATE_NAMES
         self.sim = SampledPlant(plant, self.scenario.x0, substeps)
-        reliable = self.timing == LOCKSTEP
-        qos = loop_qos(reliable, depth=100 if reliable else 5)
+        qos = loop_subscription_qos(self.timing == LOCKSTEP)
         self.pub_measurement = RecordedPublisher(self, JointState, "measurement")
         self.pub_joint_states = RecordedPublisher(self, JointState, "joint_states")
         self.pub_truth = RecordedPublisher(self, JointState, "ground_truth")
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
+        self.diagnostics = Diagnostics(self, "plant_simulator", self.timing, "simulation")
+        names = plant.state_names
+        self.msg_measurement = JointStateMessage((self.output_joint,))
+        self.msg_truth = JointStateMessage((*names, "d", "w", "u_prev"))
+        self.msg_joint_states = JointStateMessage(SLFM_JOINTS if self.is_slfm else names)
+        self.command_reader = JointReader((self.input_joint,))
+        self.disturbance_reader = JointReader(("w",))
         lockstep = self.timing == LOCKSTEP
         self.pub_clock = (
             RecordedPublisher(self, ClockMsg, "/clock", CLOCK_PUBLISHER_QOS) if lockstep else None
@@ -126,8 +124,9 @@ class PlantSimulator(Node):
         self.recorded_publishers = [self.pub_measurement, self.pub_joint_states, self.pub_truth]
         if self.pub_clock is not None:
             self.recorded_publishers.append(self.pub_clock)
-        self.create_subscription(JointState, "command", self.on_command, qos)
-        self.create_subscription(JointState, "disturbance", self.on_disturbance, qos)
+        # Raw: the bytes are decoded here (messages.py says why).
+        self.create_subscription(JointState, "command", self.on_command, qos, raw=True)
+        self.create_subscription(JointState, "disturbance", self.on_disturbance, qos, raw=True)
         self.log = ThrottledLog(self)
         # The one safety layer (core/safety.py, as in the hardware bridge): the scenario's
         # saturation and, in real time, the command watchdog (lockstep waits for each command).
@@ -154,7 +153,9 @@ class PlantSimulator(Node):
         self.latency = RollingStats(200_000)
         self.faults: list[str] = []
         self._next_tick = 0.0
+        self.run_start = self.run_end = float("nan")  # perf_counter at the first and last sample
         self.stats = SampleStats()  # one entry per step: rate and RK4 time
+        self.stop_requested = False  # read by the process runner
         steady = steady_clock()
         self.create_timer(1.0, self.publish_diagnostics, clock=steady)
         if self.timing == LOCKSTEP:
@@ -173,22 +174,20 @@ class PlantSimulator(Node):
         the loop's critical path). Topics nobody listens to are not published (each costs CPU)."""
         ns = self.sample_stamp_ns()
         self.sample_ns = ns
-        x = self.sim.x
+        x = self.sim.x.tolist()
         self.sample_wall = time.perf_counter()
-        self.pub_measurement.publish(
-            joint_state(ns, (self.output_joint,), (self.sim.output(),), effort=(self.u_applied,))
-        )
+        u = self.u_applied
+        self.pub_measurement.publish(self.msg_measurement.encode(ns, (self.sim.output(),), effort=(u,)))
         if self.pub_clock is not None:
-            self.pub_clock.publish(ClockMsg(clock=ns_stamp(ns)))
-        names = self.scenario.plant.state_names
+            self.pub_clock.publish(encode_clock(ns))
         if self.pub_truth.get_subscription_count():
-            truth = (*x, self.sim.disturbance(self.w), self.w, self.u_applied)
-            self.pub_truth.publish(joint_state(ns, (*names, "d", "w", "u_prev"), truth))
+            truth = (*x, self.sim.disturbance(self.w), self.w, u)
+            self.pub_truth.publish(self.msg_truth.encode(ns, truth))
         if self.pub_joint_states.get_subscription_count():
             if self.is_slfm:
-                self.pub_joint_states.publish(joint_state(ns, SLFM_JOINTS, x[:2], x[2:4]))
+                self.pub_joint_states.publish(self.msg_joint_states.encode(ns, x[:2], x[2:4]))
             else:
-                self.pub_joint_states.publish(joint_state(ns, names, x))
+                self.pub_joint_states.publish(self.msg_joint_states.encode(ns, x))
 
     def advance(self, u: float) -> None:
         """Apply u (the safety layer's output: finite, saturated) over one period and move to
@@ -212,19 +211,17 @@ class PlantSimulator(Node):
         return self.duration > 0 and self.k * self.dt_ns >= round(self.duration * 1e9)
 
     # ------------------------------------------------------------ inputs
-    def _read_command(self, msg: JointState) -> float | None:
+    def on_command(self, data: bytes) -> None:
         try:
-            return float(read_joint_state(msg, (self.input_joint,), "effort")[0])
+            msg = self.command_reader.decode(data)
+            u = self.command_reader.read_one(msg, "effort")
         except ValueError as exc:
             self.log.warn("command", f"command: dropped ({exc})")
-            return None
-
-    def on_command(self, msg: JointState) -> None:
-        u = self._read_command(msg)
-        if u is None or self.finished:
+            return
+        if self.finished:
             return
         now = time.perf_counter()
-        answered = stamp_ns(msg.header.stamp)
+        answered = msg.stamp_ns
         if self.timing == LOCKSTEP:
             if not self.started or answered != self.sample_ns or self.command_for_sample is not None:
                 return  # a duplicate or a stale answer
@@ -235,14 +232,15 @@ class PlantSimulator(Node):
             self.latency.add(self.get_clock().now().nanoseconds * 1e-9 - answered * 1e-9)
             self.safety.on_command(now, u)
 
-    def on_disturbance(self, msg: JointState) -> None:
+    def on_disturbance(self, data: bytes) -> None:
         try:
-            w = float(read_joint_state(msg, ("w",), "position")[0])
+            msg = self.disturbance_reader.decode(data)
+            w = self.disturbance_reader.read_one(msg, "position")
         except ValueError as exc:
             self.log.warn("disturbance", f"disturbance: dropped ({exc})")
             return
         if self.timing == LOCKSTEP:
-            ns = stamp_ns(msg.header.stamp)
+            ns = msg.stamp_ns
             if ns >= self.sample_ns:
                 self.w_by_stamp[ns] = w
                 self.try_lockstep_step()
@@ -284,8 +282,7 @@ class PlantSimulator(Node):
         if not self.started:
             if self.wait_for_peers and not self.peers_ready():
                 return
-            self.started = True
-            self.get_logger().info("peers found, starting the run")
+            self.start_run()
             self.publish_sample()
             return
         waited = time.perf_counter() - self.sample_wall
@@ -299,10 +296,18 @@ class PlantSimulator(Node):
             )
             self.publish_sample()
 
+    def start_run(self) -> None:
+        self.started = True
+        self.run_start = time.perf_counter()
+        self.get_logger().info("peers found, starting the run")
+        self.publish_diagnostics()  # at once: a monitor times the run from here
+
     def finish(self) -> None:
         self.finished = True
+        self.run_end = time.perf_counter()
         self.get_logger().info(f"run complete: {self.k} steps")
         self.publish_diagnostics()
+        self.stop_requested = self.exit_when_finished
 
     # ------------------------------------------------------------ real time
     def realtime_tick(self) -> None:
@@ -310,9 +315,8 @@ class PlantSimulator(Node):
         if not self.started:
             if self.wait_for_peers and not self.peers_ready():
                 return
-            self.started = True
-            self.get_logger().info("peers found, starting the run")
             self.start_ns = self.get_clock().now().nanoseconds
+            self.start_run()
             self._next_tick = now + self.dt
             self.publish_sample()
             return
@@ -368,21 +372,14 @@ class PlantSimulator(Node):
             "command_timeouts": self.timeouts,
             "latency_p50_s": self.latency.percentile(50),
             "latency_p99_s": self.latency.percentile(99),
-            "latency_max_s": max(self.latency.values) if self.latency.values else float("nan"),
+            "latency_max_s": self.latency.max(),
             "saturation_active": self.saturated,
             "applied_voltage_V": self.u_applied,
+            "started": self.started,
             "finished": self.finished,
+            "run_wall_s": (self.run_end if self.finished else time.perf_counter()) - self.run_start,
         }
-        self.pub_diag.publish(
-            diagnostic_array(
-                diagnostic_stamp(self, self.timing, self.sample_ns),
-                "egeso_smc_ros: plant_simulator",
-                level,
-                message,
-                values,
-                "simulation",
-            )
-        )
+        self.diagnostics.publish(level, message, values, self.sample_ns)
 
 
 def main(args: list[str] | None = None) -> int:

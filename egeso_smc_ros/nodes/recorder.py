@@ -21,26 +21,17 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ..bag import DEFAULT_TOPICS, STORAGES, BagWriter, rosbags_qos
-from .common import (
-    DIAGNOSTICS_QOS,
-    ERROR,
-    OK,
-    RECORDER_LAG,
-    WARN,
-    declare_bool,
-    declare_float,
-    declare_string,
-    diagnostic_array,
-    run_node,
-    steady_clock,
-)
-from .executor import LoopExecutor
+from .diagnostics import ERROR, OK, WARN, Diagnostics
+from .messages import steady_clock
+from .parameters import declare_bool, declare_float, declare_string
+from .qos import RECORDER_LAG
+from .runner import run_node
 
 
 def message_class(msgtype: str) -> Any:
@@ -52,8 +43,8 @@ def message_class(msgtype: str) -> Any:
 class Recorder(Node):
     """Raw subscriptions into a :class:`~egeso_smc_ros.bag.BagWriter`."""
 
-    def __init__(self) -> None:
-        super().__init__("recorder")
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(kwargs.pop("node_name", "recorder"), **kwargs)
         output = declare_string(self, "output", "", "bag folder (default: bags/recorder_<date>_<time>)")
         storage = declare_string(self, "storage", "mcap", "bag storage", tuple(STORAGES))
         overwrite = declare_bool(self, "overwrite", False, "replace an existing bag at output")
@@ -86,7 +77,7 @@ class Recorder(Node):
         self.refused: dict[str, str] = {}
         self.subscribed: set[str] = set()
         self.conflicts: dict[str, str] = {}
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
+        self.diagnostics = Diagnostics(self, "recorder")
         clock = steady_clock()
         self.create_timer(0.1, self.discover, clock=clock)
         self.create_timer(1.0, self.check_types, clock=clock)
@@ -172,22 +163,17 @@ class Recorder(Node):
             parts.append(f"waiting for publishers of {', '.join(waiting)}")
         values: dict[str, Any] = {"bag": str(self.writer.path), "storage": self.writer.storage}
         values.update({f"recorded {t}": n for t, n in self.writer.counts.items()})
-        self.pub_diag.publish(
-            diagnostic_array(
-                self.get_clock().now().to_msg(),
-                "egeso_smc_ros: recorder",
-                level,
-                "; ".join(parts) or "recording",
-                values,
-            )
-        )
+        self.diagnostics.publish(level, "; ".join(parts) or "recording", values)
 
-    def finish(self, executor: LoopExecutor) -> None:
-        """Take what the subscriptions still hold (until a 50 ms wait finds nothing, or
+    def drain(self, executor: Executor) -> None:
+        """Take what the subscriptions still hold (until 50 ms pass without a message, or
         ``finish_timeout``), then close the bag."""
         deadline = time.monotonic() + self.finish_timeout
-        while time.monotonic() < deadline and executor.spin_once(timeout=0.05):
-            pass
+        quiet_since, seen = time.monotonic(), self.writer.total
+        while time.monotonic() < deadline and time.monotonic() - quiet_since < 0.05:
+            executor.spin_once(timeout_sec=0.01)
+            if self.writer.total != seen:
+                quiet_since, seen = time.monotonic(), self.writer.total
         self.close()
 
     def close(self) -> None:
@@ -198,7 +184,7 @@ class Recorder(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(Recorder, args, finish_on_signal=True)
+    return run_node(Recorder, args)
 
 
 if __name__ == "__main__":

@@ -15,7 +15,6 @@ import time
 from typing import Any
 
 import yaml
-from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
@@ -23,24 +22,11 @@ from sensor_msgs.msg import JointState
 from ..core.errors import ConfigurationError
 from ..core.profiles import Profile, profile_from_dict
 from ..core.sampled import stamp_seconds
-from .common import (
-    CLOCK_QOS,
-    DIAGNOSTICS_QOS,
-    LOCKSTEP,
-    OK,
-    RecordedPublisher,
-    declare_float,
-    declare_loop_parameters,
-    declare_output_joint,
-    declare_string,
-    diagnostic_array,
-    diagnostic_stamp,
-    joint_state,
-    published_counts,
-    run_node,
-    stamp_ns,
-    steady_clock,
-)
+from .diagnostics import OK, Diagnostics
+from .messages import JointStateMessage, RecordedPublisher, decode_clock, published_counts, steady_clock
+from .parameters import LOCKSTEP, declare_float, declare_loop_parameters, declare_string, default_output_joint
+from .qos import CLOCK_QOS
+from .runner import run_node
 
 
 def profile_parameter(text: str, default: Any, name: str) -> Profile:
@@ -57,12 +43,11 @@ def profile_parameter(text: str, default: Any, name: str) -> Profile:
 class ReferenceGenerator(Node):
     """Evaluates the core's profiles at the sample times and publishes them."""
 
-    def __init__(self) -> None:
-        super().__init__("reference_generator")
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(kwargs.pop("node_name", "reference_generator"), **kwargs)
         self.scenario, _, self.timing, self.dt = declare_loop_parameters(self)
-        self.output_joint = declare_output_joint(
-            self, self.scenario.plant.state_names, "joint name of y and r"
-        )
+        default_joint = default_output_joint(self.scenario.plant.state_names)
+        self.output_joint = declare_string(self, "output_joint", default_joint, "joint name of y and r")
         self.setpoint = profile_parameter(
             declare_string(self, "setpoint_profile", "", "YAML profile of r(t); empty = the scenario's"),
             self.scenario.setpoint_spec,
@@ -75,13 +60,15 @@ class ReferenceGenerator(Node):
         )
         self.pub_setpoint = RecordedPublisher(self, JointState, "setpoint")
         self.pub_disturbance = RecordedPublisher(self, JointState, "disturbance")
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
+        self.msg_setpoint = JointStateMessage((self.output_joint,))
+        self.msg_disturbance = JointStateMessage(("w",))
+        self.diagnostics = Diagnostics(self, "reference_generator", self.timing)
         self.samples = 0
         self.last_ns = -1
         self.r = self.w = 0.0
         steady = steady_clock()
         if self.timing == LOCKSTEP:
-            self.create_subscription(ClockMsg, "/clock", self.on_clock, CLOCK_QOS)
+            self.create_subscription(ClockMsg, "/clock", self.on_clock, CLOCK_QOS, raw=True)
         else:
             # Set points and disturbances change slowly next to a 1 kHz loop, and every message
             # costs the loop CPU: real time publishes them at their own rate (held in between).
@@ -100,12 +87,16 @@ class ReferenceGenerator(Node):
 
     def publish(self, ns: int, t: float) -> None:
         self.r, self.w = self.setpoint(t), self.disturbance(t)
-        self.pub_setpoint.publish(joint_state(ns, (self.output_joint,), (self.r,)))
-        self.pub_disturbance.publish(joint_state(ns, ("w",), (self.w,)))
+        self.pub_setpoint.publish(self.msg_setpoint.encode(ns, (self.r,)))
+        self.pub_disturbance.publish(self.msg_disturbance.encode(ns, (self.w,)))
         self.samples += 1
 
-    def on_clock(self, msg: ClockMsg) -> None:
-        ns = stamp_ns(msg.clock)
+    def on_clock(self, data: bytes) -> None:
+        try:
+            ns = decode_clock(data)
+        except ValueError as exc:
+            self.get_logger().warning(f"/clock: dropped ({exc})")
+            return
         if ns < self.last_ns:
             self.get_logger().warning("/clock went backwards: restarting the profiles")
         self.last_ns = ns
@@ -123,15 +114,7 @@ class ReferenceGenerator(Node):
             "timing": self.timing,
             **published_counts(self.pub_setpoint, self.pub_disturbance),
         }
-        self.pub_diag.publish(
-            diagnostic_array(
-                diagnostic_stamp(self, self.timing, (self.last_ns if self.last_ns >= 0 else None)),
-                "egeso_smc_ros: reference_generator",
-                OK,
-                "publishing",
-                values,
-            )
-        )
+        self.diagnostics.publish(OK, "publishing", values, self.last_ns if self.last_ns >= 0 else None)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -1,0 +1,117 @@
+"""/diagnostics of the nodes (diagnostic_msgs), rolling statistics and throttled warnings."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from typing import Any
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+
+from .messages import ns_stamp
+from .parameters import LOCKSTEP
+from .qos import DIAGNOSTICS_QOS
+
+OK, WARN, ERROR = DiagnosticStatus.OK[0], DiagnosticStatus.WARN[0], DiagnosticStatus.ERROR[0]
+
+
+class ThrottledLog:
+    """Log a warning at most once per ``period`` seconds per key, counting the suppressed."""
+
+    def __init__(self, node: Node, period: float = 2.0) -> None:
+        self.node, self.period = node, period
+        self._last: dict[str, float] = {}
+        self.counts: dict[str, int] = {}
+
+    def warn(self, key: str, message: str) -> None:
+        self.counts[key] = self.counts.get(key, 0) + 1
+        now = time.monotonic()
+        if now - self._last.get(key, -math.inf) >= self.period:
+            self._last[key] = now
+            n = self.counts[key]
+            self.node.get_logger().warning(f"{message} ({n} so far)" if n > 1 else message)
+
+
+class RollingStats:
+    """Recent samples of a quantity (e.g. latency) for p50/p99 on /diagnostics."""
+
+    def __init__(self, size: int = 5000) -> None:
+        self.values: deque[float] = deque(maxlen=size)
+
+    def add(self, value: float) -> None:
+        self.values.append(value)
+
+    def percentile(self, q: float) -> float:
+        return float(np.percentile(self.values, q)) if self.values else float("nan")
+
+    def max(self) -> float:
+        return max(self.values) if self.values else float("nan")
+
+
+class SampleStats:
+    """Samples a node handled, their rate since the last report and the compute time each took."""
+
+    def __init__(self) -> None:
+        self.count = 0
+        self.compute = RollingStats(5000)
+        self._mark = (time.monotonic(), 0)
+
+    def add(self, compute_s: float) -> None:
+        self.count += 1
+        self.compute.add(compute_s)
+
+    def report(self) -> dict[str, float]:
+        """samples, rate_hz (since the previous report), compute_p50_s, compute_p99_s."""
+        now = time.monotonic()
+        rate = (self.count - self._mark[1]) / max(now - self._mark[0], 1e-9)
+        self._mark = (now, self.count)
+        return {
+            "samples": self.count,
+            "rate_hz": rate,
+            "compute_p50_s": self.compute.percentile(50),
+            "compute_p99_s": self.compute.percentile(99),
+        }
+
+
+def diagnostic_array(
+    stamp: Time, name: str, level: int, message: str, values: dict[str, Any], hardware_id: str = ""
+) -> DiagnosticArray:
+    """One DiagnosticStatus in a DiagnosticArray."""
+    status = DiagnosticStatus(level=bytes([level]), name=name, message=message, hardware_id=hardware_id)
+    status.values = [KeyValue(key=k, value=_fmt(v)) for k, v in values.items()]
+    array = DiagnosticArray()
+    array.header.stamp = stamp
+    array.status = [status]
+    return array
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return str(value)
+
+
+class Diagnostics:
+    """A node's /diagnostics publisher: one status named ``egeso_smc_ros: <role>``.
+
+    Stamped with the latest sample's (sim) time in lockstep, else the node clock, so that a
+    lockstep bag's diagnostics line up with its samples.
+    """
+
+    def __init__(self, node: Node, role: str, timing: str = "", hardware_id: str = "") -> None:
+        self.node = node
+        self.name = f"egeso_smc_ros: {role}"
+        self.timing = timing
+        self.hardware_id = hardware_id
+        self.publisher = node.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
+
+    def publish(self, level: int, message: str, values: dict[str, Any], sample_ns: int | None = None) -> None:
+        if self.timing == LOCKSTEP and sample_ns is not None:
+            stamp = ns_stamp(sample_ns)
+        else:
+            stamp = self.node.get_clock().now().to_msg()
+        self.publisher.publish(diagnostic_array(stamp, self.name, level, message, values, self.hardware_id))

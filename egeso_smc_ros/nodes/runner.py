@@ -1,0 +1,222 @@
+"""Running nodes in a process: one node (``ros2 run``) or several composed on one executor.
+
+Every process of the package spins on rclpy's ``EventsExecutor`` (measured here several times
+cheaper per delivery than the SingleThreadedExecutor; see bench/bench_ros_loop.py), in a loop of
+``spin_once`` with a short timeout that checks for a stop request: ``spin()`` was seen to ignore
+SIGTERM in a child process with these wheels. Start-up and shutdown follow what rclpy expects:
+init, create the nodes, spin; on SIGINT/SIGTERM stop spinning, let each node finish (the
+recorder takes what its subscriptions still hold and closes its bag), wait briefly for reliable
+publishers to be acknowledged, destroy the nodes, ``try_shutdown``.
+
+A configuration or design error, or a parameter value rclpy refuses, stops the process with one
+line naming the culprit and exit status 2 (no output was ever sent, so the actuator stays at its
+safe 0 V). A process always exits within its teardown budget of a signal, even if DDS teardown
+hangs (a thread woken by the signal itself keeps the budget).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import rclpy
+import rclpy.logging
+from rclpy.duration import Duration
+from rclpy.exceptions import ParameterException
+from rclpy.executors import Executor, ExternalShutdownException
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.qos import ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+
+from ..core.errors import ConfigurationError, DesignError
+
+#: Longest wait of one ``spin_once``: bounds how long a stop request can go unnoticed.
+WAKE_PERIOD = 0.1
+#: Seconds a process may spend stopping after a signal (plus what its nodes' ``finish`` takes).
+TEARDOWN_BUDGET = 1.5
+#: Seconds, in all, to wait for reliable publishers' last messages to be acknowledged at the end.
+ACK_BUDGET = 0.5
+
+NodeFactory = Callable[..., Node]
+
+
+def loop_executor(context: Any = None) -> Executor:
+    """The executor every loop process spins on."""
+    return EventsExecutor(context=context)
+
+
+def spin_until(executor: Executor, context: Any, stop: Callable[[], bool], wake: float = WAKE_PERIOD) -> None:
+    """``spin_once`` until ``stop()`` or the context shuts down. A callback's exception comes out
+    of here (the EventsExecutor re-raises it); one raised while the context shuts down is moot."""
+    while context.ok() and not stop():
+        try:
+            executor.spin_once(timeout_sec=wake)
+        except ExternalShutdownException:
+            return
+        except Exception:
+            if context.ok():
+                raise
+            return
+
+
+def wait_for_acks(nodes: Sequence[Node], budget: float = ACK_BUDGET) -> None:
+    """Give reliable publishers up to ``budget`` s in all to have their last messages
+    acknowledged (a recorder in another process gets the final samples)."""
+    end = time.monotonic() + budget
+    for node in nodes:
+        for publisher in list(node.publishers):
+            left = end - time.monotonic()
+            if left <= 0:
+                return
+            if publisher.qos_profile.reliability == ReliabilityPolicy.RELIABLE:
+                try:
+                    publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
+                except Exception:  # a publisher already gone: nothing to wait for
+                    pass
+
+
+class StopRequest:
+    """SIGINT/SIGTERM as a flag the spin loop polls, plus a guard thread that ends the process
+    ``budget`` s after the first signal whatever the main thread is doing (it is woken through
+    Python's signal wake-up fd, which the C-level handler writes even while the main thread is
+    inside the middleware). A second signal exits at once."""
+
+    def __init__(self, budget: float) -> None:
+        self.signum: int | None = None
+        self.exit_code = 0
+        self.budget = budget
+        self._read, write = socket.socketpair()
+        write.setblocking(False)
+        self._write = write
+        signal.set_wakeup_fd(write.fileno(), warn_on_full_buffer=False)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._on_signal)
+        threading.Thread(target=self._guard, name="teardown_guard", daemon=True).start()
+
+    def __call__(self) -> bool:
+        return self.signum is not None
+
+    def _on_signal(self, signum: int, _frame: Any) -> None:
+        if self.signum is not None:
+            _exit(self.exit_code)
+        self.signum = signum
+
+    def request(self) -> None:
+        """Stop from inside (e.g. a finished run): as a signal would, with the same budget."""
+        if self.signum is None:
+            self.signum = 0
+            try:
+                self._write.send(b"\0")
+            except OSError:
+                pass
+
+    def _guard(self) -> None:
+        self._read.recv(1)  # blocks until the first signal (or request)
+        time.sleep(self.budget)
+        _exit(self.exit_code)
+
+
+def run_nodes(
+    factories: Sequence[NodeFactory],
+    args: list[str] | None = None,
+    usage: str = "",
+    doc: str = "",
+) -> int:
+    """Create the nodes of ``factories`` in one process, spin them on one executor until a
+    signal (or a node's ``stop_requested``), stop them cleanly and exit.
+
+    Every node gets the process's ROS arguments (``--ros-args``: parameter files, ``-p``,
+    remaps); node-specific ones take the rcl form ``NODE:name:=value`` / ``-r NODE:__ns:=/ns``,
+    so each node runs exactly as when started alone. A node with ``drain(executor)`` (the
+    recorder: take what the subscriptions still hold) runs it after the other nodes stopped
+    spinning, within its ``finish_timeout``; ``close()`` is always called.
+    """
+    argv = list(args if args is not None else sys.argv)
+    user_args = argv[1 : argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
+    if "-h" in user_args or "--help" in user_args:
+        print(usage or f"usage: {Path(argv[0]).stem} [--ros-args --params-file FILE -p NAME:=VALUE ...]")
+        print()
+        print(doc.strip())
+        return 0
+    # rcl logs its own line for a bad params file; ours below names the file once.
+    rclpy.logging.set_logger_level("rcl", rclpy.logging.LoggingSeverity.FATAL)
+    try:
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # RCLError: a malformed argument or parameter file
+        print(f"[egeso_smc_ros] cannot start: {str(exc).splitlines()[0]}", file=sys.stderr)
+        return _exit(2)
+    rclpy.logging.set_logger_level("rcl", rclpy.logging.LoggingSeverity.UNSET)
+    context = rclpy.get_default_context()
+    nodes: list[Node] = []
+    finishing: list[Node] = []
+    stop = StopRequest(TEARDOWN_BUDGET)
+    executor: Executor | None = None
+    code = 0
+    try:
+        for factory in factories:
+            nodes.append(factory())
+        finishing = [n for n in nodes if hasattr(n, "drain")]
+        stop.budget += sum(float(getattr(n, "finish_timeout", 0.0)) for n in finishing)
+        executor = loop_executor(context)
+        for node in nodes:
+            executor.add_node(node)
+
+        def stopping() -> bool:
+            return stop() or any(getattr(n, "stop_requested", False) for n in nodes)
+
+        spin_until(executor, context, stopping)
+        stop.request()  # the budget runs from here on
+        if context.ok() and finishing:
+            for node in nodes:
+                if node not in finishing:
+                    executor.remove_node(node)
+            for node in finishing:
+                node.drain(executor)  # type: ignore[attr-defined]
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ConfigurationError, DesignError) as exc:
+        print(f"[egeso_smc_ros] {exc}", file=sys.stderr)
+        code = 2
+    except ParameterException as exc:
+        print(f"[egeso_smc_ros] parameter {str(exc).splitlines()[0]}", file=sys.stderr)
+        code = 2
+    finally:
+        stop.exit_code = code
+        stop.request()
+        for node in nodes:
+            close = getattr(node, "close", None)
+            if close is not None:
+                close()  # before teardown: the recorder's bag is complete whatever follows
+        if code == 0 and context.ok():
+            wait_for_acks(nodes)
+        if executor is not None:
+            executor.shutdown(timeout_sec=0.5)
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return _exit(code)
+
+
+def run_node(factory: NodeFactory, args: list[str] | None = None) -> int:
+    """``main`` of a single-node executable: :func:`run_nodes` with one node, its module's
+    docstring as ``--help``."""
+    module = sys.modules.get(getattr(factory, "__module__", ""))
+    argv = list(args if args is not None else sys.argv)
+    name = Path(argv[0]).stem if argv else "node"  # the executable, or the module file
+    usage = f"usage: ros2 run egeso_smc_ros {name} [--ros-args --params-file FILE -p NAME:=VALUE ...]"
+    return run_nodes([factory], argv, usage, (module.__doc__ or "") if module else "")
+
+
+def _exit(code: int) -> int:
+    """Exit now: interpreter and DDS teardown otherwise take up to a second more."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
