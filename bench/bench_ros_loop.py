@@ -1,23 +1,34 @@
-"""Benchmark of the closed loop over ROS: four nodes in four processes on this machine.
+"""Benchmark of the closed loop over ROS: process layouts side by side, against the floor.
 
 Measures, in one run and in an isolated DDS domain:
 
-- lockstep: samples per second of the SLFM loop (target >= 2000, twice real time at 1 kHz);
-- real time at 1 kHz: achieved rate, missed periods (target < 0.5 %), latency from the
-  measurement stamp to the command's arrival at the plant (p50, p99 (target < 1 ms), max) and
-  the CPU use of each node.
+- the floor: median round trip of a reliable sensor_msgs/JointState ping-pong between two nodes
+  in one process on rclpy's EventsExecutor (the issue's reference), beside the same on the
+  SingleThreadedExecutor and with serialized bytes (raw, what the loop nodes send);
+- lockstep SLFM (14 s of sim time): samples per second and wall time per sample for each
+  process layout (``separate``: one process per node, the ``ros2 run`` route; ``composed``: the
+  four loop nodes in one process; ``single``: the recorder in that process too), without and
+  with the recorder, as multiples of the floor;
+- real time at 1 kHz: missed periods, latency from publishing a measurement to the command's
+  arrival at the plant (p50, p99, max), CPU of each process, and the IAE against the core's
+  sampled-data loop over the same horizon.
 
-With ``--recorder`` both runs are repeated with the recorder writing a bag (a fifth process), so
-its cost shows side by side.
+Usage::
 
-Usage: ``python bench/bench_ros_loop.py [--lockstep-duration S] [--realtime-duration S] [--recorder]``.
+    python bench/bench_ros_loop.py [--lockstep-duration S] [--realtime-duration S]
+        [--layouts composed,single,separate] [--no-recorder-rows] [--quick]
+
 Run it on an otherwise idle machine: every other process competes for the same two cores.
+Targets (issue 9): lockstep composed + recorder <= 3 x floor per sample; separate + recorder
+<= 12 x floor; real time composed + recorder: < 0.1 % missed periods, latency p99 < 1 ms, IAE
+within 2 % of the core's.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import sys
 import tempfile
 import time
@@ -25,7 +36,124 @@ from pathlib import Path
 
 from domain_coordinator import domain_id
 
-from egeso_smc_ros.bringup import run_closed_loop
+from egeso_smc_ros.bringup import LAYOUTS, run_closed_loop
+from egeso_smc_ros.core.metrics import performance_indices
+from egeso_smc_ros.core.scenario import load_scenario
+from egeso_smc_ros.core.simulation import simulate
+
+
+# ---------------------------------------------------------------- the floor
+def ping_pong(executor_kind: str, raw: bool, round_trips: int = 3000) -> float:
+    """Median round trip [s] of a reliable JointState ping-pong between two nodes in this
+    process on one executor."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.experimental import EventsExecutor
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    context = rclpy.Context()
+    rclpy.init(context=context, args=[])
+    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    ping = Node("bench_ping", context=context, start_parameter_services=False)
+    pong = Node("bench_pong", context=context, start_parameter_services=False)
+    executor = (EventsExecutor if executor_kind == "events" else SingleThreadedExecutor)(context=context)
+    try:
+        pub_ping = ping.create_publisher(JointState, "bench_ping", qos)
+        pub_pong = pong.create_publisher(JointState, "bench_pong", qos)
+        msg = JointState(name=["servo"], position=[0.5])
+        payload = serialize_message(msg) if raw else msg
+        times: list[float] = []
+        sent = [0.0]
+
+        def send() -> None:
+            sent[0] = time.perf_counter()
+            pub_ping.publish(payload)
+
+        def on_pong(_msg: object) -> None:
+            times.append(time.perf_counter() - sent[0])
+            if len(times) < round_trips:
+                send()
+
+        pong.create_subscription(JointState, "bench_ping", pub_pong.publish, qos, raw=raw)
+        ping.create_subscription(JointState, "bench_pong", on_pong, qos, raw=raw)
+        executor.add_node(ping)
+        executor.add_node(pong)
+        end = time.monotonic() + 10.0
+        while (pub_ping.get_subscription_count() == 0 or pub_pong.get_subscription_count() == 0) and (
+            time.monotonic() < end
+        ):
+            executor.spin_once(timeout_sec=0.01)
+        send()
+        end = time.monotonic() + 60.0
+        while len(times) < round_trips and time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.1)
+        return statistics.median(times[100:]) if len(times) > 200 else float("nan")
+    finally:
+        executor.shutdown()
+        ping.destroy_node()
+        pong.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+# ---------------------------------------------------------------- loop runs
+def lockstep_row(args: argparse.Namespace, layout: str, bag: Path | None, floor: float) -> dict[str, float]:
+    run = run_closed_loop(
+        args.scenario, args.controller, "lockstep", args.lockstep_duration, bag=bag, layout=layout
+    )
+    per_sample = run.loop["run_wall_s"] / run.loop["steps"]
+    row = {"per_sample_s": per_sample, "rate": 1.0 / per_sample, "ratio": per_sample / floor}
+    label = f"{layout}{' + recorder' if bag else ''}"
+    print(
+        f"  {label:<22} {run.loop['steps']:>6.0f} steps in {run.loop['run_wall_s']:6.2f} s: "
+        f"{row['rate']:7.0f} samples/s, {per_sample * 1e6:7.1f} us a sample = {row['ratio']:5.1f} x floor"
+        f"   cpu: {_cpu(run.loop)}",
+        flush=True,
+    )
+    return row
+
+
+def realtime_row(
+    args: argparse.Namespace, layout: str, bag: Path | None, core_iae: float
+) -> dict[str, float]:
+    run = run_closed_loop(
+        args.scenario, args.controller, "realtime", args.realtime_duration, bag=bag, layout=layout
+    )
+    loop = run.loop
+    indices = performance_indices(run.t, run.y - run.r, run.u)
+    missed = 100.0 * loop["missed"] / max(loop["steps"], 1.0)
+    row = {
+        "missed_percent": missed,
+        "p99_s": loop["latency_p99_s"],
+        "iae_ratio": indices["IAE"] / core_iae,
+    }
+    label = f"{layout}{' + recorder' if bag else ''}"
+    print(
+        f"  {label:<22} {loop['steps']:>6.0f} periods, missed {loop['missed']:4.0f} = {missed:5.2f} %, "
+        f"latency p50 {loop['latency_p50_s'] * 1e3:5.3f} p99 {loop['latency_p99_s'] * 1e3:5.3f} "
+        f"max {loop['latency_max_s'] * 1e3:6.3f} ms, IAE {indices['IAE']:.5f} = {row['iae_ratio']:.4f} x core"
+        f"   cpu: {_cpu(loop)}",
+        flush=True,
+    )
+    return row
+
+
+LOOP_PROCESS = "+".join(("plant_simulator", "observer", "controller", "reference_generator"))
+
+
+def _cpu(loop: dict[str, float]) -> str:
+    parts = []
+    for key, value in loop.items():
+        if key.startswith("cpu_percent_"):
+            name = key.removeprefix("cpu_percent_").replace(LOOP_PROCESS, "loop")
+            parts.append(f"{name} {value:.0f} %")
+    return ", ".join(parts)
+
+
+def _verdict(ok: bool) -> str:
+    return "met" if ok else "NOT met"
 
 
 def main() -> int:
@@ -34,64 +162,69 @@ def main() -> int:
     parser.add_argument("--controller", default="proposed")
     parser.add_argument("--lockstep-duration", type=float, default=14.0)
     parser.add_argument("--realtime-duration", type=float, default=60.0)
-    parser.add_argument("--recorder", action="store_true", help="repeat both runs while recording a bag")
+    parser.add_argument("--layouts", default=",".join(LAYOUTS), help="comma-separated process layouts")
+    parser.add_argument("--no-recorder-rows", action="store_true", help="only the rows without a recorder")
+    parser.add_argument("--quick", action="store_true", help="3 s lockstep, 10 s real time")
     args = parser.parse_args()
+    if args.quick:
+        args.lockstep_duration, args.realtime_duration = 3.0, 10.0
+    layouts = [name for name in args.layouts.split(",") if name]
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    load = os.getloadavg()[0]
     print(
-        f"{args.scenario}/{args.controller}, 4 node processes on {os.cpu_count()} cores, "
-        f"load average at start {load:.2f}"
+        f"{args.scenario}/{args.controller} on {os.cpu_count()} cores, load average at start "
+        f"{os.getloadavg()[0]:.2f}; layouts {', '.join(layouts)}"
     )
-    failed = False
-    with domain_id() as domain:
+    start = time.monotonic()
+    sc = load_scenario(args.scenario)
+    core_t0 = time.perf_counter()
+    core = simulate(sc.build_loop(args.controller), args.realtime_duration, sc.step, mode="sampled")
+    core_per_sample = (time.perf_counter() - core_t0) / len(core.t)
+    core_iae = performance_indices(core.t, core.e, core.u)["IAE"]
+    with domain_id() as domain, tempfile.TemporaryDirectory(prefix="egeso_bench_") as tmp:
         os.environ["ROS_DOMAIN_ID"] = str(domain)
-        start = time.monotonic()
-        with tempfile.TemporaryDirectory(prefix="egeso_bench_") as tmp:
-            failed |= _lockstep(args, None)
-            failed |= _realtime(args, None)
-            if args.recorder:
-                failed |= _lockstep(args, Path(tmp) / "lockstep")
-                failed |= _realtime(args, Path(tmp) / "realtime")
-        print(f"\ntotal bench time {time.monotonic() - start:.1f} s")
-    return 1 if failed else 0
+        print("\nfloor: reliable JointState ping-pong, two nodes in one process, median round trip")
+        floors = {
+            "EventsExecutor, message objects (the floor)": ping_pong("events", raw=False),
+            "SingleThreadedExecutor, message objects": ping_pong("single", raw=False),
+            "EventsExecutor, serialized bytes (raw)": ping_pong("events", raw=True),
+        }
+        floor = floors["EventsExecutor, message objects (the floor)"]
+        for label, value in floors.items():
+            print(f"  {label:<45} {value * 1e6:7.1f} us = {value / floor:4.2f} x floor")
+        print(f"  core sampled-data loop alone (no ROS): {core_per_sample * 1e6:.1f} us a sample")
 
+        recorder_options = [False] if args.no_recorder_rows else [False, True]
+        print(f"\nlockstep, {args.lockstep_duration:g} s of sim time")
+        lock: dict[tuple[str, bool], dict[str, float]] = {}
+        for layout in layouts:
+            for with_bag in recorder_options:
+                bag = Path(tmp) / f"lockstep_{layout}" if with_bag else None
+                lock[layout, with_bag] = lockstep_row(args, layout, bag, floor)
+        print(f"\nreal time at 1 kHz, {args.realtime_duration:g} s")
+        rt: dict[tuple[str, bool], dict[str, float]] = {}
+        for layout in layouts:
+            for with_bag in recorder_options:
+                bag = Path(tmp) / f"realtime_{layout}" if with_bag else None
+                rt[layout, with_bag] = realtime_row(args, layout, bag, core_iae)
 
-def _lockstep(args: argparse.Namespace, bag: Path | None) -> bool:
-    lock = run_closed_loop(args.scenario, args.controller, "lockstep", args.lockstep_duration, bag=bag)
-    rate = lock.loop["steps_per_s"]
-    print(
-        f"\nlockstep{' + recorder' if bag else ''}, {args.lockstep_duration:g} s of sim time: "
-        f"{lock.loop['steps']:.0f} steps in {lock.loop['run_wall_s']:.2f} s -> {rate:.0f} steps/s "
-        f"({rate / 1000.0:.2f}x real time at 1 kHz; target >= 2000: {'met' if rate >= 2000 else 'NOT met'})"
-    )
-    print("  cpu: " + _cpu(lock.loop))
-    return rate < 2000
-
-
-def _realtime(args: argparse.Namespace, bag: Path | None) -> bool:
-    rt = run_closed_loop(args.scenario, args.controller, "realtime", args.realtime_duration, bag=bag)
-    loop = rt.loop
-    missed_pct = 100.0 * loop["missed"] / max(loop["steps"], 1.0)
-    p99_ms = loop["latency_p99_s"] * 1e3
-    print(
-        f"\nreal time{' + recorder' if bag else ''} at 1 kHz for {args.realtime_duration:g} s: "
-        f"{loop['steps']:.0f} periods, achieved {loop['steps'] / loop['run_wall_s']:.1f} Hz of physics, "
-        f"{loop['missed']:.0f} missed periods = {missed_pct:.2f} % "
-        f"(target < 0.5 %: {'met' if missed_pct < 0.5 else 'NOT met'})"
-    )
-    print(
-        f"  latency measurement stamp -> command at plant: p50 {loop['latency_p50_s'] * 1e3:.3f} ms, "
-        f"p99 {p99_ms:.3f} ms (target < 1 ms: {'met' if p99_ms < 1.0 else 'NOT met'}), "
-        f"max {loop['latency_max_s'] * 1e3:.3f} ms; command timeouts {loop['command_timeouts']:.0f}"
-    )
-    print("  cpu: " + _cpu(loop))
-    return missed_pct >= 0.5 or p99_ms >= 1.0
-
-
-def _cpu(loop: dict[str, float]) -> str:
-    return ", ".join(
-        f"{k.removeprefix('cpu_percent_')} {v:.0f} %" for k, v in loop.items() if k.startswith("cpu_percent_")
-    )
+    print("\ntargets")
+    if ("composed", True) in lock:
+        ratio = lock["composed", True]["ratio"]
+        print(f"  lockstep composed + recorder <= 3 x floor: {ratio:.1f} x ({_verdict(ratio <= 3.0)})")
+    if ("separate", True) in lock:
+        ratio = lock["separate", True]["ratio"]
+        print(f"  lockstep separate + recorder <= 12 x floor: {ratio:.1f} x ({_verdict(ratio <= 12.0)})")
+    if ("composed", True) in rt:
+        row = rt["composed", True]
+        missed, p99, dev = row["missed_percent"], row["p99_s"] * 1e3, abs(row["iae_ratio"] - 1.0)
+        print(f"  real time composed + recorder, missed < 0.1 %: {missed:.3f} % ({_verdict(missed < 0.1)})")
+        print(f"  real time composed + recorder, latency p99 < 1 ms: {p99:.3f} ms ({_verdict(p99 < 1.0)})")
+        print(
+            f"  real time composed + recorder, IAE within 2 % of the core: {100 * dev:.2f} %"
+            f" ({_verdict(dev <= 0.02)})"
+        )
+    print(f"\ntotal bench time {time.monotonic() - start:.1f} s")
+    return 0
 
 
 if __name__ == "__main__":

@@ -1,16 +1,27 @@
 """The closed loop of egeso_smc_ros: plant simulator, observer, controller, reference generator.
 
     ros2 launch egeso_smc_ros closed_loop.launch.py scenario:=slfm controller:=proposed \\
-        timing:=lockstep duration:=14.0 namespace:=arm1
+        timing:=lockstep duration:=14.0 namespace:=arm1 composed:=true bag:=out/bags/run1
 
 Same nodes and the same parameter file (config/ros/<scenario>.yaml) as
 `python -m egeso_smc_ros.bringup`; the launch arguments override its shared entries, and
 `params_file:=FILE` replaces the file. `bag:=FOLDER` adds the recorder writing that bag (the
 simulator then waits for it before the first sample).
+
+`composed:=true` (the default) runs the four nodes in one process (the `composed` executable),
+which is several times faster than four processes; `composed:=false` starts one process per node,
+as `ros2 run` does. The recorder always runs in a process of its own (the other core writes the
+bag). Same node names, topics, QoS and parameters either way.
+
+With `duration:=S` (> 0) the launch ends when the run is complete: the simulator stops its
+process and the launch shuts down the rest (the recorder closes its bag). `keep_alive:=true`
+keeps every node running after the run until Ctrl-C.
 """
 
-from launch.actions import DeclareLaunchArgument
-from launch.conditions import IfCondition
+from launch.actions import DeclareLaunchArgument, EmitEvent, RegisterEventHandler
+from launch.conditions import IfCondition, UnlessCondition
+from launch.event_handlers import OnProcessExit
+from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
@@ -24,47 +35,87 @@ NODES = ("plant_simulator", "observer", "controller", "reference_generator")
 def generate_launch_description() -> LaunchDescription:
     params_file = LaunchConfiguration("params_file")
     bag = LaunchConfiguration("bag")
+    namespace = LaunchConfiguration("namespace")
+    composed = LaunchConfiguration("composed")
     shared = {
         "scenario": LaunchConfiguration("scenario"),
         "controller": LaunchConfiguration("controller"),
         "timing": LaunchConfiguration("timing"),
     }
-    nodes = []
+    simulator_arguments = {
+        "duration": LaunchConfiguration("duration"),
+        # Wait for the recorder's ground_truth subscription when there is one.
+        "required_recorders": PythonExpression(["1 if '", bag, "' else 0"]),
+        # End the run's process when it is complete, unless asked to keep it alive.
+        "exit_when_finished": PythonExpression(
+            [
+                "float('",
+                LaunchConfiguration("duration"),
+                "') > 0 and '",
+                LaunchConfiguration("keep_alive"),
+                "'.lower() not in ('true', '1')",
+            ]
+        ),
+    }
+    simulator = {
+        "duration": ParameterValue(simulator_arguments["duration"], value_type=float),
+        "required_recorders": ParameterValue(simulator_arguments["required_recorders"], value_type=int),
+        "exit_when_finished": ParameterValue(simulator_arguments["exit_when_finished"], value_type=bool),
+    }
+
+    separate = []
     for name in NODES:
         parameters = [params_file, shared]
         if name == "plant_simulator":
-            parameters.append(
-                {
-                    "duration": ParameterValue(LaunchConfiguration("duration"), value_type=float),
-                    # Wait for the recorder's ground_truth subscription when there is one.
-                    "required_recorders": ParameterValue(
-                        PythonExpression(["1.0 if '", bag, "' else 0.0"]), value_type=float
-                    ),
-                }
-            )
-        nodes.append(
+            parameters.append(simulator)
+        separate.append(
             Node(
                 package="egeso_smc_ros",
                 executable=name,
                 name=name,
-                namespace=LaunchConfiguration("namespace"),
+                namespace=namespace,
                 parameters=parameters,
+                condition=UnlessCondition(composed),
                 output="screen",
                 emulate_tty=True,
             )
         )
-    nodes.append(
-        Node(
-            package="egeso_smc_ros",
-            executable="recorder",
-            name="recorder",
-            namespace=LaunchConfiguration("namespace"),
-            parameters=[params_file, shared, {"output": bag}],
-            condition=IfCondition(PythonExpression(["'", bag, "' != ''"])),
-            output="screen",
-            emulate_tty=True,
-        )
+    # One process: every node of it reads params_file and the shared entries by its own name;
+    # the simulator's own entries are node-targeted ROS arguments. (No `name` here: a node-name
+    # remap would rename every node of the process.)
+    loop = Node(
+        package="egeso_smc_ros",
+        executable="composed",
+        namespace=namespace,
+        arguments=list(NODES),
+        parameters=[params_file, shared],
+        ros_arguments=[
+            arg
+            for key, value in simulator_arguments.items()
+            for arg in ("-p", [f"plant_simulator:{key}:=", value])
+        ],
+        condition=IfCondition(composed),
+        output="screen",
+        emulate_tty=True,
     )
+    recorder = Node(
+        package="egeso_smc_ros",
+        executable="recorder",
+        name="recorder",
+        namespace=namespace,
+        parameters=[params_file, shared, {"output": bag}],
+        condition=IfCondition(PythonExpression(["'", bag, "' != ''"])),
+        output="screen",
+        emulate_tty=True,
+    )
+    # The process holding the simulator ends once the run of `duration` is complete: then the
+    # whole launch shuts down (the recorder takes what is pending and closes the bag).
+    end_with_simulator = [
+        RegisterEventHandler(
+            OnProcessExit(target_action=action, on_exit=[EmitEvent(event=Shutdown(reason="run complete"))])
+        )
+        for action in (loop, separate[0])
+    ]
     return LaunchDescription(
         [
             DeclareLaunchArgument(
@@ -90,10 +141,23 @@ def generate_launch_description() -> LaunchDescription:
             DeclareLaunchArgument(
                 "duration", default_value="0.0", description="run length [s]; 0 runs until stopped"
             ),
-            DeclareLaunchArgument("namespace", default_value="", description="namespace of the four nodes"),
+            DeclareLaunchArgument(
+                "keep_alive",
+                default_value="false",
+                description="keep the nodes running after a run of `duration` is complete",
+            ),
+            DeclareLaunchArgument(
+                "composed",
+                default_value="true",
+                description="true: the four nodes in one process (faster); false: one process each",
+            ),
+            DeclareLaunchArgument("namespace", default_value="", description="namespace of the nodes"),
             DeclareLaunchArgument(
                 "bag", default_value="", description="record the run into this bag folder ('' = no recorder)"
             ),
-            *nodes,
+            *separate,
+            loop,
+            recorder,
+            *end_with_simulator,
         ]
     )

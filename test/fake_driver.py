@@ -40,18 +40,10 @@ from std_srvs.srv import Trigger
 
 from egeso_smc_ros.core.sampled import SampledPlant, period_ns
 from egeso_smc_ros.core.scenario import load_scenario
-from egeso_smc_ros.nodes.common import (
-    CLOCK_QOS,
-    LOCKSTEP,
-    TIMING_MODES,
-    declare_float,
-    declare_string,
-    joint_state,
-    loop_qos,
-    ns_stamp,
-    run_node,
-    steady_clock,
-)
+from egeso_smc_ros.nodes.messages import joint_state, ns_stamp, steady_clock
+from egeso_smc_ros.nodes.parameters import LOCKSTEP, TIMING_MODES, declare_float, declare_string
+from egeso_smc_ros.nodes.qos import CLOCK_QOS, loop_qos
+from egeso_smc_ros.nodes.runner import run_node
 
 FAULTS = ("none", "freeze", "nan", "spike")
 SPIKE = 0.5  # [rad]

@@ -60,8 +60,9 @@ from std_srvs.srv import Trigger  # noqa: E402
 
 from egeso_smc_ros.core.scenario import load_scenario  # noqa: E402
 from egeso_smc_ros.core.simulation import simulate  # noqa: E402
-from egeso_smc_ros.nodes.common import DIAGNOSTICS_QOS, joint_state, loop_qos, stamp_ns  # noqa: E402
 from egeso_smc_ros.nodes.hardware_bridge import ESTOP_QOS  # noqa: E402
+from egeso_smc_ros.nodes.messages import joint_state, stamp_ns  # noqa: E402
+from egeso_smc_ros.nodes.qos import DIAGNOSTICS_QOS, loop_qos  # noqa: E402
 
 pytestmark = [pytest.mark.slow, pytest.mark.ros]
 

@@ -33,7 +33,8 @@ from egeso_smc_ros.bag import read_bag  # noqa: E402
 from egeso_smc_ros.core.metrics import performance_indices  # noqa: E402
 from egeso_smc_ros.core.scenario import find_scenario, load_scenario  # noqa: E402
 from egeso_smc_ros.core.simulation import simulate  # noqa: E402
-from egeso_smc_ros.nodes.common import DIAGNOSTICS_QOS, joint_state, recorded_qos  # noqa: E402
+from egeso_smc_ros.nodes.messages import joint_state  # noqa: E402
+from egeso_smc_ros.nodes.qos import DIAGNOSTICS_QOS, recorded_qos  # noqa: E402
 
 pytestmark = [pytest.mark.slow, pytest.mark.ros]
 

@@ -74,8 +74,9 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter, parameter_value_to_python  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
-from egeso_smc_ros.nodes.common import DIAGNOSTICS_QOS, joint_state, loop_qos, stamp_ns  # noqa: E402
-from egeso_smc_ros.nodes.observer import estimate_names  # noqa: E402
+from egeso_smc_ros.core.observer import estimate_names  # noqa: E402
+from egeso_smc_ros.nodes.messages import joint_state, stamp_ns  # noqa: E402
+from egeso_smc_ros.nodes.qos import DIAGNOSTICS_QOS, loop_qos  # noqa: E402
 
 
 # ---------------------------------------------------------------- node processes

@@ -4,10 +4,8 @@ from __future__ import annotations
 
 import math
 import time
-from collections import deque
 from typing import Any
 
-import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
@@ -36,20 +34,43 @@ class ThrottledLog:
             self.node.get_logger().warning(f"{message} ({n} so far)" if n > 1 else message)
 
 
-class RollingStats:
-    """Recent samples of a quantity (e.g. latency) for p50/p99 on /diagnostics."""
+class LatencyHistogram:
+    """Durations of a whole run in log-spaced bins, for p50/p99/max on /diagnostics.
 
-    def __init__(self, size: int = 5000) -> None:
-        self.values: deque[float] = deque(maxlen=size)
+    Adding is O(1) and a percentile walks the bins once, so reporting never stalls a 1 kHz loop
+    (a percentile of a long list of samples took milliseconds). A percentile is the upper edge
+    of its bin: at most ``resolution`` (relative) above the true value, never below it.
+    """
+
+    def __init__(self, low: float = 1e-7, high: float = 100.0, resolution: float = 0.01) -> None:
+        self.low = low
+        self._log_step = math.log1p(resolution)
+        self.bins = [0] * (int(math.log(high / low) / self._log_step) + 2)
+        self.count = 0
+        self._max = -math.inf
 
     def add(self, value: float) -> None:
-        self.values.append(value)
+        if not value > self.low:  # also nan: counted in the lowest bin
+            index = 0
+        else:
+            index = min(int(math.log(value / self.low) / self._log_step) + 1, len(self.bins) - 1)
+        self.bins[index] += 1
+        self.count += 1
+        self._max = max(self._max, value)
 
     def percentile(self, q: float) -> float:
-        return float(np.percentile(self.values, q)) if self.values else float("nan")
+        if not self.count:
+            return float("nan")
+        rank, seen = q / 100.0 * self.count, 0
+        for index, n in enumerate(self.bins):
+            seen += n
+            if seen >= rank and n:
+                edge = self.low * math.exp(index * self._log_step)
+                return min(edge, self._max)
+        return self._max
 
     def max(self) -> float:
-        return max(self.values) if self.values else float("nan")
+        return self._max if self.count else float("nan")
 
 
 class SampleStats:
@@ -57,7 +78,7 @@ class SampleStats:
 
     def __init__(self) -> None:
         self.count = 0
-        self.compute = RollingStats(5000)
+        self.compute = LatencyHistogram()
         self._mark = (time.monotonic(), 0)
 
     def add(self, compute_s: float) -> None:

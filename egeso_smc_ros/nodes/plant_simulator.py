@@ -25,7 +25,7 @@ from sensor_msgs.msg import JointState
 from ..core.plant import SLFM_JOINTS, SLFM_STATE_NAMES
 from ..core.safety import SafetyLayer, SafetyLimits
 from ..core.sampled import SampledPlant, period_ns, stamp_seconds
-from .diagnostics import ERROR, OK, WARN, Diagnostics, RollingStats, SampleStats, ThrottledLog
+from .diagnostics import ERROR, OK, WARN, Diagnostics, LatencyHistogram, SampleStats, ThrottledLog
 from .messages import (
     JointReader,
     JointStateMessage,
@@ -143,6 +143,8 @@ class PlantSimulator(Node):
         self.w_by_stamp: dict[int, float] = {}
         self.command_for_sample: float | None = None
         self.sample_wall = 0.0  # wall time the current sample was published
+        # Real time: wall time each recent sample was published, for the latency of its answer.
+        self.published_wall: dict[int, float] = {}
         self.sample_ns = 0
         self.start_ns = 0
         self.started = False
@@ -150,7 +152,7 @@ class PlantSimulator(Node):
         self.missed = 0
         self.timeouts = 0
         self.saturated = False
-        self.latency = RollingStats(200_000)
+        self.latency = LatencyHistogram()
         self.faults: list[str] = []
         self._next_tick = 0.0
         self.run_start = self.run_end = float("nan")  # perf_counter at the first and last sample
@@ -176,6 +178,10 @@ class PlantSimulator(Node):
         self.sample_ns = ns
         x = self.sim.x.tolist()
         self.sample_wall = time.perf_counter()
+        if self.timing != LOCKSTEP:
+            self.published_wall[ns] = self.sample_wall
+            if len(self.published_wall) > 64:
+                del self.published_wall[next(iter(self.published_wall))]
         u = self.u_applied
         self.pub_measurement.publish(self.msg_measurement.encode(ns, (self.sim.output(),), effort=(u,)))
         if self.pub_clock is not None:
@@ -229,7 +235,10 @@ class PlantSimulator(Node):
             self.command_for_sample = u
             self.try_lockstep_step()
         else:
-            self.latency.add(self.get_clock().now().nanoseconds * 1e-9 - answered * 1e-9)
+            # Latency: from publishing the measurement to the command answering it, here.
+            published = self.published_wall.pop(answered, None)
+            if published is not None:
+                self.latency.add(now - published)
             self.safety.on_command(now, u)
 
     def on_disturbance(self, data: bytes) -> None:

@@ -16,6 +16,8 @@ hangs (a thread woken by the signal itself keeps the budget).
 
 from __future__ import annotations
 
+import gc
+import io
 import os
 import signal
 import socket
@@ -50,7 +52,16 @@ NodeFactory = Callable[..., Node]
 
 def loop_executor(context: Any = None) -> Executor:
     """The executor every loop process spins on."""
-    return EventsExecutor(context=context)
+    try:
+        return EventsExecutor(context=context)
+    except io.UnsupportedOperation:
+        # It enables faulthandler on sys.stderr, which needs a file descriptor; a captured
+        # stderr (pytest, an embedding application) has none: use the process's own.
+        saved, sys.stderr = sys.stderr, sys.__stderr__
+        try:
+            return EventsExecutor(context=context)
+        finally:
+            sys.stderr = saved
 
 
 def spin_until(executor: Executor, context: Any, stop: Callable[[], bool], wake: float = WAKE_PERIOD) -> None:
@@ -168,6 +179,9 @@ def run_nodes(
         executor = loop_executor(context)
         for node in nodes:
             executor.add_node(node)
+        # What start-up allocated stays alive; out of the collector's sight, a full collection
+        # no longer walks it (such a pause was seen to cost a 1 kHz loop several periods).
+        gc.freeze()
 
         def stopping() -> bool:
             return stop() or any(getattr(n, "stop_requested", False) for n in nodes)
