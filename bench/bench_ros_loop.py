@@ -6,9 +6,10 @@ Measures, in one run and in an isolated DDS domain:
   in one process on rclpy's EventsExecutor (the issue's reference), beside the same on the
   SingleThreadedExecutor and with serialized bytes (raw, what the loop nodes send);
 - lockstep SLFM (14 s of sim time): samples per second and wall time per sample for each
-  process layout (``separate``: one process per node, the ``ros2 run`` route; ``composed``: the
-  four loop nodes in one process; ``single``: the recorder in that process too), without and
-  with the recorder, as multiples of the floor;
+  process layout (``single``: the four loop nodes and the recorder in one process; ``composed``:
+  the recorder in a process of its own; ``separate``: one process per node, the ``ros2 run``
+  route), without and with the recorder, as multiples of the floor (rows without a recorder:
+  nothing outside the loop takes its samples);
 - real time at 1 kHz: missed periods, latency from publishing a measurement to the command's
   arrival at the plant (p50, p99, max), CPU of each process, and the IAE against the core's
   sampled-data loop over the same horizon.
@@ -16,12 +17,12 @@ Measures, in one run and in an isolated DDS domain:
 Usage::
 
     python bench/bench_ros_loop.py [--lockstep-duration S] [--realtime-duration S]
-        [--layouts composed,single,separate] [--no-recorder-rows] [--quick]
+        [--layouts single,composed,separate] [--no-recorder-rows] [--quick]
 
 Run it on an otherwise idle machine: every other process competes for the same two cores.
-Targets (issue 9): lockstep composed + recorder <= 3 x floor per sample; separate + recorder
-<= 12 x floor; real time composed + recorder: < 0.1 % missed periods, latency p99 < 1 ms, IAE
-within 2 % of the core's.
+Targets (issue 9), for the loop nodes in one process (``single`` or ``composed``): lockstep +
+recorder <= 3 x floor per sample; separate + recorder <= 12 x floor; real time + recorder:
+< 0.1 % missed periods, latency p99 < 1 ms, IAE within 2 % of the core's.
 """
 
 from __future__ import annotations
@@ -101,7 +102,13 @@ def ping_pong(executor_kind: str, raw: bool, round_trips: int = 3000) -> float:
 # ---------------------------------------------------------------- loop runs
 def lockstep_row(args: argparse.Namespace, layout: str, bag: Path | None, floor: float) -> dict[str, float]:
     run = run_closed_loop(
-        args.scenario, args.controller, "lockstep", args.lockstep_duration, bag=bag, layout=layout
+        args.scenario,
+        args.controller,
+        "lockstep",
+        args.lockstep_duration,
+        bag=bag,
+        layout=layout,
+        watch_samples=False,
     )
     per_sample = run.loop["run_wall_s"] / run.loop["steps"]
     row = {"per_sample_s": per_sample, "rate": 1.0 / per_sample, "ratio": per_sample / floor}
@@ -119,21 +126,24 @@ def realtime_row(
     args: argparse.Namespace, layout: str, bag: Path | None, core_iae: float
 ) -> dict[str, float]:
     run = run_closed_loop(
-        args.scenario, args.controller, "realtime", args.realtime_duration, bag=bag, layout=layout
+        args.scenario,
+        args.controller,
+        "realtime",
+        args.realtime_duration,
+        bag=bag,
+        layout=layout,
+        watch_samples=False,
     )
     loop = run.loop
-    indices = performance_indices(run.t, run.y - run.r, run.u)
+    # The IAE needs the samples: from the bag where there is one.
+    iae = performance_indices(run.t, run.y - run.r, run.u)["IAE"] if bag else float("nan")
     missed = 100.0 * loop["missed"] / max(loop["steps"], 1.0)
-    row = {
-        "missed_percent": missed,
-        "p99_s": loop["latency_p99_s"],
-        "iae_ratio": indices["IAE"] / core_iae,
-    }
+    row = {"missed_percent": missed, "p99_s": loop["latency_p99_s"], "iae_ratio": iae / core_iae}
     label = f"{layout}{' + recorder' if bag else ''}"
     print(
         f"  {label:<22} {loop['steps']:>6.0f} periods, missed {loop['missed']:4.0f} = {missed:5.2f} %, "
         f"latency p50 {loop['latency_p50_s'] * 1e3:5.3f} p99 {loop['latency_p99_s'] * 1e3:5.3f} "
-        f"max {loop['latency_max_s'] * 1e3:6.3f} ms, IAE {indices['IAE']:.5f} = {row['iae_ratio']:.4f} x core"
+        f"max {loop['latency_max_s'] * 1e3:6.3f} ms, IAE {iae:.5f} = {row['iae_ratio']:.4f} x core"
         f"   cpu: {_cpu(loop)}",
         flush=True,
     )
@@ -207,22 +217,28 @@ def main() -> int:
                 bag = Path(tmp) / f"realtime_{layout}" if with_bag else None
                 rt[layout, with_bag] = realtime_row(args, layout, bag, core_iae)
 
-    print("\ntargets")
-    if ("composed", True) in lock:
-        ratio = lock["composed", True]["ratio"]
-        print(f"  lockstep composed + recorder <= 3 x floor: {ratio:.1f} x ({_verdict(ratio <= 3.0)})")
+    print("\ntargets (loop nodes in one process: `single` has the recorder in it, `composed` beside it)")
+    for layout in ("single", "composed"):
+        if (layout, True) in lock:
+            ratio = lock[layout, True]["ratio"]
+            print(f"  lockstep {layout} + recorder <= 3 x floor: {ratio:.1f} x ({_verdict(ratio <= 3.0)})")
     if ("separate", True) in lock:
         ratio = lock["separate", True]["ratio"]
         print(f"  lockstep separate + recorder <= 12 x floor: {ratio:.1f} x ({_verdict(ratio <= 12.0)})")
-    if ("composed", True) in rt:
-        row = rt["composed", True]
-        missed, p99, dev = row["missed_percent"], row["p99_s"] * 1e3, abs(row["iae_ratio"] - 1.0)
-        print(f"  real time composed + recorder, missed < 0.1 %: {missed:.3f} % ({_verdict(missed < 0.1)})")
-        print(f"  real time composed + recorder, latency p99 < 1 ms: {p99:.3f} ms ({_verdict(p99 < 1.0)})")
-        print(
-            f"  real time composed + recorder, IAE within 2 % of the core: {100 * dev:.2f} %"
-            f" ({_verdict(dev <= 0.02)})"
-        )
+    for layout in ("single", "composed"):
+        if (layout, True) in rt:
+            row = rt[layout, True]
+            missed, p99, dev = row["missed_percent"], row["p99_s"] * 1e3, abs(row["iae_ratio"] - 1.0)
+            print(
+                f"  real time {layout} + recorder, missed < 0.1 %: {missed:.3f} % ({_verdict(missed < 0.1)})"
+            )
+            print(
+                f"  real time {layout} + recorder, latency p99 < 1 ms: {p99:.3f} ms ({_verdict(p99 < 1.0)})"
+            )
+            print(
+                f"  real time {layout} + recorder, IAE within 2 % of the core: {100 * dev:.2f} %"
+                f" ({_verdict(dev <= 0.02)})"
+            )
     print(f"\ntotal bench time {time.monotonic() - start:.1f} s")
     return 0
 

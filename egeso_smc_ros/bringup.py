@@ -13,8 +13,9 @@ back from the bag, so what is printed is what was recorded.
 
 Process layouts (bench/bench_ros_loop.py measures them side by side):
 
-- ``composed`` (default): the four loop nodes in one process, the recorder in its own;
-- ``single``: the four loop nodes and the recorder in one process;
+- ``single`` (default): the four loop nodes and the recorder in one process (measured fastest
+  here with a recorder, lockstep and real time alike);
+- ``composed``: the four loop nodes in one process, the recorder in its own;
 - ``separate``: one process per node, as ``ros2 run`` starts them.
 """
 
@@ -39,11 +40,11 @@ import yaml
 
 from .core.errors import ConfigurationError, DesignError
 from .core.scenario import Scenario, find_scenario, load_scenario
-from .loop_run import LoopRecord, LoopRun, assemble
+from .loop_run import LoopRecord, LoopRun, assemble, loop_figures
 
 NODES = ("plant_simulator", "observer", "controller", "reference_generator")
 TIMINGS = ("lockstep", "realtime")
-LAYOUTS = ("composed", "single", "separate")
+LAYOUTS = ("single", "composed", "separate")
 
 
 def process_groups(layout: str, recorder: bool) -> list[tuple[str, ...]]:
@@ -167,13 +168,16 @@ def run_closed_loop(
     timeout: float | None = None,
     log_dir: Path | None = None,
     bag: Path | None = None,
-    layout: str = "composed",
+    layout: str = "single",
+    watch_samples: bool = True,
 ) -> LoopRun:
     """Run the loop in the processes of ``layout`` and return the run.
 
     With ``bag`` the recorder writes every loop topic into that rosbag2 folder; it is stopped
     first, once it has recorded every message the nodes report published, and the run returned
-    is read back from the bag. Without, the bringup's monitor subscribes to the samples itself.
+    is read back from the bag. Without, the bringup's monitor subscribes to the samples itself,
+    unless ``watch_samples`` is false: then nothing but the loop itself takes the samples, and
+    the run returned holds the loop figures only (``loop``, ``exit_codes``; no samples).
 
     Raises
     ------
@@ -203,7 +207,8 @@ def run_closed_loop(
         logs = log_dir or folder
         logs.mkdir(parents=True, exist_ok=True)
         source = str(find_scenario(scenario_name))
-        overlay = _overlay(folder, source, controller, timing, duration, bag, monitor=bag is None)
+        watch = bag is None and watch_samples
+        overlay = _overlay(folder, source, controller, timing, duration, bag, monitor=watch)
         base = ros_parameter_file(scenario)
         files = [str(base)] if base else []
         context = rclpy.Context()
@@ -213,7 +218,7 @@ def run_closed_loop(
         monitor = None
         procs: dict[str, subprocess.Popen[bytes]] = {}
         try:
-            monitor = _monitor(record, timing, context, samples=bag is None)
+            monitor = _monitor(record, timing, context, samples=watch)
             for group in groups:
                 name = "+".join(group)
                 with open(logs / f"{name}.log", "wb") as log:
@@ -223,7 +228,7 @@ def run_closed_loop(
             executor = loop_executor(context)
             executor.add_node(monitor.node)
             deadline = time.monotonic() + timeout
-            _spin_until(executor, monitor.arm, record, procs, deadline, logs, timing, bag is None)
+            _spin_until(executor, monitor.arm, record, procs, deadline, logs, timing, watch)
             if bag is not None:
                 _wait_for_recorder(executor, record)
         finally:
@@ -241,7 +246,16 @@ def run_closed_loop(
         recorded.plant_status = record.plant_status or recorded.plant_status
         recorded.run_wall, recorded.cpu_percent = record.run_wall, record.cpu_percent
         record = recorded
+    if bag is None and not watch:
+        return figures_only(record, exit_codes)
     return assemble(record, scenario, exit_codes, timing)
+
+
+def figures_only(record: LoopRecord, exit_codes: dict[str, int | None]) -> LoopRun:
+    """A run of which only the loop figures were watched (no samples)."""
+    empty = np.zeros(0)
+    loop = loop_figures(record)
+    return LoopRun(empty, np.zeros((0, 0)), empty, empty, empty, loop, exit_codes)
 
 
 def node_command(group: tuple[str, ...], param_files: list[str]) -> list[str]:
@@ -354,7 +368,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--no-bag", action="store_true", help="record no bag")
     parser.add_argument(
-        "--layout", choices=LAYOUTS, default="composed", help="process layout (default: composed)"
+        "--layout", choices=LAYOUTS, default="single", help="process layout (default: single)"
     )
     args = parser.parse_args(argv)
     os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")

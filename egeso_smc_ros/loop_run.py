@@ -165,6 +165,11 @@ def assemble(
         raise IncompleteRecord(f"{missing} samples without a recorded set point")
     t = np.array([stamp_seconds(s - stamps[0]) for s in stamps])
     y = x @ scenario.plant.C[0]
+    return LoopRun(t, x, y, r, u, loop_figures(record), exit_codes, np.array(stamps, dtype=np.int64))
+
+
+def loop_figures(record: LoopRecord) -> dict[str, float]:
+    """Steps, missed periods, latency, wall time and CPU of a run, from the simulator's status."""
     status = record.plant_status
 
     def number(key: str) -> float:
@@ -173,7 +178,7 @@ def assemble(
         except ValueError:
             return float("nan")
 
-    loop = {
+    return {
         "steps": number("steps"),
         "missed": number("missed_periods"),
         "latency_p50_s": number("latency_p50_s"),
@@ -184,4 +189,3 @@ def assemble(
         "steps_per_s": number("steps") / record.run_wall if record.run_wall > 0 else float("nan"),
         **{f"cpu_percent_{name}": value for name, value in record.cpu_percent.items()},
     }
-    return LoopRun(t, x, y, r, u, loop, exit_codes, np.array(stamps, dtype=np.int64))

@@ -8,10 +8,10 @@ Same nodes and the same parameter file (config/ros/<scenario>.yaml) as
 `params_file:=FILE` replaces the file. `bag:=FOLDER` adds the recorder writing that bag (the
 simulator then waits for it before the first sample).
 
-`composed:=true` (the default) runs the four nodes in one process (the `composed` executable),
-which is several times faster than four processes; `composed:=false` starts one process per node,
-as `ros2 run` does. The recorder always runs in a process of its own (the other core writes the
-bag). Same node names, topics, QoS and parameters either way.
+`composed:=true` (the default) runs the four nodes, and with `bag:=` the recorder, in one process
+(the `composed` executable), which is several times faster than a process each;
+`composed:=false` starts one process per node, as `ros2 run` does. Same node names, topics, QoS
+and parameters either way.
 
 With `duration:=S` (> 0) the launch ends when the run is complete: the simulator stops its
 process and the launch shuts down the rest (the recorder closes its bag). `keep_alive:=true`
@@ -87,8 +87,10 @@ def generate_launch_description() -> LaunchDescription:
         package="egeso_smc_ros",
         executable="composed",
         namespace=namespace,
-        arguments=list(NODES),
-        parameters=[params_file, shared],
+        # With a bag the recorder joins the process (measured faster here than a process of
+        # its own, lockstep and real time alike); '' is no node.
+        arguments=[*NODES, PythonExpression(["'recorder' if '", bag, "' else ''"])],
+        parameters=[params_file, shared, {"output": bag}],
         ros_arguments=[
             arg
             for key, value in simulator_arguments.items()
@@ -104,7 +106,9 @@ def generate_launch_description() -> LaunchDescription:
         name="recorder",
         namespace=namespace,
         parameters=[params_file, shared, {"output": bag}],
-        condition=IfCondition(PythonExpression(["'", bag, "' != ''"])),
+        condition=IfCondition(
+            PythonExpression(["'", bag, "' != '' and '", composed, "'.lower() not in ('true', '1')"])
+        ),
         output="screen",
         emulate_tty=True,
     )

@@ -60,10 +60,10 @@ def graph_nodes(timeout: float, wanted: set[tuple[str, str]]) -> set[tuple[str, 
         rclpy.try_shutdown(context=context)
 
 
-@pytest.mark.parametrize("layout", ["single", "separate"])
+@pytest.mark.parametrize("layout", ["composed", "separate"])
 def test_every_layout_with_recorder_equals_core(ros_domain: int, tmp_path: Path, layout: str) -> None:
     """The run read back from the bag equals the core's sampled loop, sample by sample, whatever
-    the process layout (composed, the default, is tested by test_ros_loop and the CLI test)."""
+    the process layout (single, the default, is tested by test_ros_loop and the CLI test)."""
     duration = 1.0
     ref = core_sampled("slfm", "proposed", duration)
     bag = tmp_path / "bag"

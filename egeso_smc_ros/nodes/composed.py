@@ -51,7 +51,8 @@ def node_factories(names: Sequence[str]) -> list[NodeFactory]:
 def main(args: list[str] | None = None) -> int:
     argv = list(args if args is not None else sys.argv)
     user = argv[1 : argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
-    names = [a for a in user if not a.startswith("-")] or list(LOOP_NODES)
+    # An empty name is no node (a launch file's conditional entry).
+    names = [a for a in user if a and not a.startswith("-")] or list(LOOP_NODES)
     usage = "usage: ros2 run egeso_smc_ros composed [NODE ...] [--ros-args --params-file FILE ...]"
     if "-h" in user or "--help" in user:
         return run_nodes([], argv, usage, __doc__ or "")
