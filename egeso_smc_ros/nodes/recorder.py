@@ -59,7 +59,13 @@ class Recorder(Node):
         )
         topics = [str(t) for t in self.get_parameter("topics").value]
         flush_period = declare_float(
-            self, "flush_period", 1.0, 0.05, 60.0, "write a complete chunk to disk this often [s]"
+            self,
+            "flush_period",
+            0.1,
+            0.01,
+            60.0,
+            "write a complete chunk to disk this often [s] (a chunk's index costs about 0.5 us a message:"
+            " a short period keeps each flush well under a 1 kHz loop's period)",
         )
         self.finish_timeout = declare_float(
             self, "finish_timeout", 5.0, 0.1, 600, "on SIGINT/SIGTERM: take pending messages for at most [s]"
