@@ -149,3 +149,21 @@ def test_colcon_build_installs_every_executable(tmp_path: Path) -> None:
     )
     assert run.returncode == 0, run.stderr
     assert "GESOBC" in json.loads(out.read_text())["controllers"]
+
+
+def test_importing_the_core_never_imports_rclpy() -> None:
+    """Every module of egeso_smc_ros.core, imported in a fresh interpreter, leaves rclpy (and
+    any ROS message package) out of sys.modules: the core runs without ROS."""
+    code = (
+        "import importlib, pkgutil, sys, egeso_smc_ros.core as core\n"
+        "for m in pkgutil.iter_modules(core.__path__):\n"
+        "    importlib.import_module(f'egeso_smc_ros.core.{m.name}')\n"
+        "ros = ('rclpy', 'rosidl_runtime_py', 'sensor_msgs', 'std_msgs', 'builtin_interfaces')\n"
+        "print(sorted(n for n in sys.modules if n.split('.')[0] in ros))\n"
+        "print(len([n for n in sys.modules if n.startswith('egeso_smc_ros.core.')]))\n"
+    )
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert run.returncode == 0, run.stderr
+    ros_modules, count = run.stdout.splitlines()
+    assert ros_modules == "[]", ros_modules
+    assert int(count) >= 15  # the core's modules were all imported
