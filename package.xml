@@ -26,6 +26,7 @@
   <!-- Not rosdep keys: the recorder and the bag analysis need `rosbags` (pip, pinned in
        requirements.txt); the tests also use the `mcap` and `mcap-ros2-support` packages. -->
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-pytest-timeout</test_depend>
   <test_depend>python3-hypothesis</test_depend>
 
   <export>

@@ -37,10 +37,10 @@ from pathlib import Path
 
 from domain_coordinator import domain_id
 
-from egeso_smc_ros.bringup import LAYOUTS, run_closed_loop
 from egeso_smc_ros.core.metrics import performance_indices
 from egeso_smc_ros.core.scenario import load_scenario
 from egeso_smc_ros.core.simulation import simulate
+from egeso_smc_ros.runs.closed_loop import LAYOUTS, run_closed_loop
 
 
 # ---------------------------------------------------------------- the floor

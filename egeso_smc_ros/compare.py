@@ -20,10 +20,10 @@ import sys
 from datetime import datetime
 from pathlib import Path
 
-from .analyze import BagRun, analyze_bag, comparison, describe, table_csv, table_text
-from .bringup import TIMINGS, run_closed_loop
 from .core.errors import ConfigurationError, DesignError
 from .core.scenario import Scenario, load_scenario
+from .runs.analysis import BagRun, analyze_bag, comparison, describe, table_csv, table_text
+from .runs.closed_loop import TIMINGS, run_closed_loop
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -69,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
     (out / "table.json").write_text(json.dumps({"baseline": base, "rows": rows}, indent=2, default=float))
     print(f"compare: bags and tables in {out}")
     if args.plots:
-        from .bag_figures import write_figures
+        from .figures.bag_figures import write_figures
 
         write_figures(runs, out / "figures")
     return 0 if len(runs) == len(keys) else 1

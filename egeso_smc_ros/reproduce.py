@@ -94,7 +94,7 @@ def write_plots(
     target: str, scenario: Scenario, results: dict[str, SimulationResult], folder: Path
 ) -> list[Path]:
     """The paper's figures for this target (2-4, 5-7 or 10-14)."""
-    from . import plots
+    from .figures import plots
 
     by_label = {scenario.label(k): r for k, r in results.items()}
     proposed = results.get("proposed") or next(iter(results.values()))

@@ -17,9 +17,10 @@ import pytest
 from rosbags.rosbag2 import StoragePlugin, Writer
 
 from egeso_smc_ros import analyze
-from egeso_smc_ros.bag import BagError, BagWriter, jazzy_typestore, read_bag, rosbags_qos
 from egeso_smc_ros.core.scenario import load_scenario
 from egeso_smc_ros.core.simulation import SimulationResult, simulate
+from egeso_smc_ros.runs import analysis
+from egeso_smc_ros.runs.bag import BagError, BagWriter, jazzy_typestore, read_bag, rosbags_qos
 
 TS = jazzy_typestore()
 JOINT_STATE = "sensor_msgs/msg/JointState"
@@ -231,7 +232,7 @@ def test_independent_bag_gives_the_core_indices(tmp_path: Path) -> None:
     write_record_style_bag(tmp_path / "bag", res, step)
     sc = load_scenario("slfm")
     truth = res.summary(sc.transient_end)
-    run = analyze.analyze_bag(tmp_path / "bag")
+    run = analysis.analyze_bag(tmp_path / "bag")
     assert run.scenario.name == "slfm" and run.controller == "proposed" and run.timing == "lockstep"
     assert run.label == sc.label("proposed")
     assert not run.truncated and run.notes == []
@@ -262,7 +263,7 @@ def test_sensor_only_bag_gives_the_core_indices(tmp_path: Path) -> None:
             writer.write(conn["/setpoint"], ns, joint_state(ns, ["servo"], [res.r[k]]))
             writer.write(conn["/command"], ns, joint_state(ns, ["motor"], effort=[res.u[k]]))
             writer.write(conn["/joint_states"], ns, joint_state(ns, ["servo", "tip"], res.x[k, :2]))
-    run = analyze.analyze_bag(tmp_path / "hw", scenario="slfm")
+    run = analysis.analyze_bag(tmp_path / "hw", scenario="slfm")
     truth = res.summary(load_scenario("slfm").transient_end)
     assert any("no ground_truth" in note for note in run.notes)
     for key in INDEX_KEYS:
@@ -350,14 +351,14 @@ def test_mixed_scenarios_refuse_the_table_but_keep_the_bags(
 def test_unknown_baseline_and_scenario(tmp_path: Path) -> None:
     res, step = core_run(0.5)
     write_record_style_bag(tmp_path / "a", res, step)
-    with pytest.raises(analyze.AnalysisError, match="--baseline 'nope': no such bag"):
-        analyze.comparison([analyze.analyze_bag(tmp_path / "a")], "nope")
-    with pytest.raises(analyze.AnalysisError, match="scenario 'nowhere'"):
-        analyze.analyze_bag(tmp_path / "a", scenario="nowhere")
+    with pytest.raises(analysis.AnalysisError, match="--baseline 'nope': no such bag"):
+        analysis.comparison([analysis.analyze_bag(tmp_path / "a")], "nope")
+    with pytest.raises(analysis.AnalysisError, match="scenario 'nowhere'"):
+        analysis.analyze_bag(tmp_path / "a", scenario="nowhere")
 
 
 def test_topic_lookup_prefers_the_root_then_a_unique_namespaced_match() -> None:
-    from egeso_smc_ros.bag import BagContents, BagMessage
+    from egeso_smc_ros.runs.bag import BagContents, BagMessage
 
     def one(k: int) -> list[BagMessage]:
         return [BagMessage(k, k, None)]

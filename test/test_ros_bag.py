@@ -28,13 +28,14 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
-from egeso_smc_ros import analyze, bringup  # noqa: E402
-from egeso_smc_ros.bag import read_bag  # noqa: E402
+from egeso_smc_ros import analyze  # noqa: E402
 from egeso_smc_ros.core.metrics import performance_indices  # noqa: E402
 from egeso_smc_ros.core.scenario import find_scenario, load_scenario  # noqa: E402
 from egeso_smc_ros.core.simulation import simulate  # noqa: E402
 from egeso_smc_ros.nodes.messages import joint_state  # noqa: E402
 from egeso_smc_ros.nodes.qos import DIAGNOSTICS_QOS, recorded_qos  # noqa: E402
+from egeso_smc_ros.runs import analysis, closed_loop  # noqa: E402
+from egeso_smc_ros.runs.bag import read_bag  # noqa: E402
 
 pytestmark = [pytest.mark.slow, pytest.mark.ros]
 
@@ -177,12 +178,14 @@ def test_killed_recorder_of_a_loop_gives_the_core_indices_of_the_prefix(
     """SIGKILL the recorder of a running lockstep loop: the analysis says truncated and its
     indices over the recorded prefix equal the core's over the same samples."""
     duration = 6.0
-    overlay = bringup._overlay(tmp_path, str(find_scenario("slfm")), "proposed", "lockstep", duration, None)
+    overlay = closed_loop._overlay(
+        tmp_path, str(find_scenario("slfm")), "proposed", "lockstep", duration, None
+    )
     params = ["--ros-args", "--params-file", str(SLFM_PARAMS), "--params-file", str(overlay)]
     bag = tmp_path / "bag"
     metadata = ("flush_period:=0.3", "scenario:=slfm", "controller:=proposed")
     procs = [recorder(bag, tmp_path / "recorder.log", *metadata)]
-    for node in bringup.NODES:
+    for node in closed_loop.NODES:
         procs.append(start([f"egeso_smc_ros.nodes.{node}", *params], tmp_path / f"{node}.log"))
     try:
         # Kill once a few seconds of samples are in (the loop runs at several hundred per second).
@@ -201,7 +204,7 @@ def test_killed_recorder_of_a_loop_gives_the_core_indices_of_the_prefix(
                 p.wait(timeout=5.0)
             except subprocess.TimeoutExpired:
                 p.kill()
-    run = analyze.analyze_bag(bag)
+    run = analysis.analyze_bag(bag)
     assert run.truncated
     n = len(run.run.t)
     sc = load_scenario("slfm")
@@ -222,7 +225,7 @@ def test_no_loss_over_60_s_at_1_khz(ros_domain: int, tmp_path: Path) -> None:
     """Real time, 1 kHz, 60 s, six processes: every message each node says it published on a
     recorded topic is in the bag (counts from the nodes' last /diagnostics, in the bag too)."""
     bag = tmp_path / "bag"
-    result = bringup.run_closed_loop("slfm", "proposed", "realtime", 60.0, bag=bag, log_dir=tmp_path)
+    result = closed_loop.run_closed_loop("slfm", "proposed", "realtime", 60.0, bag=bag, log_dir=tmp_path)
     assert result.loop["steps"] >= 59_000
     contents = read_bag(bag)
     assert not contents.truncated

@@ -24,8 +24,8 @@ from test_ros_loop import (
     start,
 )
 
-from egeso_smc_ros import bringup
-from egeso_smc_ros.bag import read_bag
+from egeso_smc_ros.runs import closed_loop
+from egeso_smc_ros.runs.bag import read_bag
 
 pytest.importorskip("rclpy")
 
@@ -67,7 +67,7 @@ def test_every_layout_with_recorder_equals_core(ros_domain: int, tmp_path: Path,
     duration = 1.0
     ref = core_sampled("slfm", "proposed", duration)
     bag = tmp_path / "bag"
-    run = bringup.run_closed_loop(
+    run = closed_loop.run_closed_loop(
         "slfm", "proposed", "lockstep", duration, bag=bag, layout=layout, log_dir=tmp_path
     )
     np.testing.assert_array_equal(run.t, ref.t)
@@ -75,7 +75,7 @@ def test_every_layout_with_recorder_equals_core(ros_domain: int, tmp_path: Path,
     np.testing.assert_allclose(run.u, ref.u, rtol=0, atol=TOL)
     np.testing.assert_allclose(run.r, ref.r, rtol=0, atol=TOL)
     assert all(code == 0 for code in run.exit_codes.values()), run.exit_codes
-    assert len(run.exit_codes) == len(bringup.process_groups(layout, True))
+    assert len(run.exit_codes) == len(closed_loop.process_groups(layout, True))
 
 
 def test_node_targeted_arguments_reach_one_node_of_the_process(ros_domain: int, tmp_path: Path) -> None:

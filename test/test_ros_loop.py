@@ -58,11 +58,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from egeso_smc_ros import bringup
 from egeso_smc_ros.core.metrics import performance_indices
 from egeso_smc_ros.core.scenario import load_scenario
 from egeso_smc_ros.core.simulation import SimulationResult, simulate
-from egeso_smc_ros.loop_run import LoopRun
+from egeso_smc_ros.runs import closed_loop
+from egeso_smc_ros.runs.loop_run import LoopRun
 
 pytest.importorskip("rclpy")
 
@@ -177,8 +177,8 @@ def core_sampled(scenario_name: str, controller: str, duration: float) -> Simula
 
 # ---------------------------------------------------------------- bringup runs in process
 def lockstep_run(scenario_name: str, controller: str, duration: float) -> LoopRun:
-    """One ``bringup.run_closed_loop`` in lockstep; any failure propagates."""
-    return bringup.run_closed_loop(
+    """One ``closed_loop.run_closed_loop`` in lockstep; any failure propagates."""
+    return closed_loop.run_closed_loop(
         scenario_name, controller, "lockstep", duration=duration, timeout=RUN_TIMEOUT
     )
 
@@ -309,7 +309,7 @@ def test_bringup_cli_reports_core_indices(ros_domain: int, tmp_path: Path) -> No
     bag = Path(data["bag"])
     assert bag.parent == tmp_path / "bags" and bag.name.startswith("slfm_proposed_"), bag
     assert (bag / "metadata.yaml").is_file(), "the bag was not closed"
-    from egeso_smc_ros.analyze import analyze_bag
+    from egeso_smc_ros.runs.analysis import analyze_bag
 
     analysed = analyze_bag(bag)
     assert not analysed.truncated and analysed.notes == [], analysed.notes

@@ -140,3 +140,87 @@ class SampledController:
             if len(self.state) != controller.state_dim:
                 self.state = np.zeros(controller.state_dim)
         self.controller = controller
+
+
+class LockstepInputs:
+    """The inputs one lockstep sample waits for: the command answering it and, when the
+    disturbance comes from outside, w for it.
+
+    The simulator holds sample k (stamp :attr:`sample_ns`) until both are in (:meth:`take`), so a
+    run is deterministic whatever the delivery order. A command for any other stamp, or a second
+    one for this stamp, is stale or a duplicate (a re-sent sample answered twice) and refused;
+    w for this or a later sample is kept (it may come ahead of the command), older w is dropped.
+    """
+
+    def __init__(self, needs_disturbance: bool) -> None:
+        self.needs_disturbance = needs_disturbance
+        self.sample_ns = 0
+        self._command: float | None = None
+        self._disturbance: dict[int, float] = {}
+
+    def expect(self, sample_ns: int) -> None:
+        """Sample ``sample_ns`` is published: wait for its inputs (a re-sent sample keeps them)."""
+        if sample_ns != self.sample_ns:
+            self.sample_ns = sample_ns
+            self._command = None
+
+    def offer_command(self, stamp_ns: int, u: float) -> bool:
+        """Accept ``u`` if it answers the current sample and is the first answer to it."""
+        if stamp_ns != self.sample_ns or self._command is not None:
+            return False
+        self._command = u
+        return True
+
+    def offer_disturbance(self, stamp_ns: int, w: float) -> bool:
+        """Keep w for the current or a later sample; False for an older one."""
+        if stamp_ns < self.sample_ns:
+            return False
+        self._disturbance[stamp_ns] = w
+        return True
+
+    def waiting_for(self) -> str | None:
+        """What the current sample still lacks ("command", "disturbance w"), None when complete."""
+        if self._command is None:
+            return "command"
+        if self.needs_disturbance and self.sample_ns not in self._disturbance:
+            return "disturbance w"
+        return None
+
+    def take(self) -> tuple[float, float | None] | None:
+        """(u, w) of the current sample once both are in (w None when not needed), else None."""
+        if self.waiting_for() is not None:
+            return None
+        u, self._command = self._command, None
+        assert u is not None
+        w = self._disturbance.pop(self.sample_ns) if self.needs_disturbance else None
+        return u, w
+
+
+class PeriodClock:
+    """Real-time periods of length ``dt`` on a wall clock (seconds, e.g. ``time.perf_counter``).
+
+    :meth:`periods` tells how many periods a tick at ``now`` covers: 0 for an early wake-up
+    (more than half a period before the next deadline), 1 on time, n > 1 when it comes late, the
+    n - 1 periods without a tick counted in :attr:`missed`. The physics integrates all n with
+    the command held, so simulated time never falls behind the wall clock.
+    """
+
+    def __init__(self, dt: float) -> None:
+        if not dt > 0:
+            raise ConfigurationError(f"period: must be positive, got {dt}")
+        self.dt = dt
+        self.next_deadline: float | None = None
+        self.missed = 0
+
+    def start(self, now: float) -> None:
+        self.next_deadline = now + self.dt
+
+    def periods(self, now: float) -> int:
+        if self.next_deadline is None:
+            raise RuntimeError("PeriodClock.periods before start")
+        if now < self.next_deadline - 0.5 * self.dt:
+            return 0
+        n = 1 + max(0, int((now - self.next_deadline) / self.dt))
+        self.missed += n - 1
+        self.next_deadline += n * self.dt
+        return n

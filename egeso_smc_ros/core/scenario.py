@@ -7,6 +7,7 @@ an error names the file and the field.
 
 from __future__ import annotations
 
+import copy
 import numbers
 import os
 import sys
@@ -401,3 +402,15 @@ def load_scenario(name_or_path: str | os.PathLike[str]) -> Scenario:
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
         raise ConfigurationError(f"{path}: malformed YAML{where}") from None
     return parse_scenario(data, str(path))
+
+
+def tuned_spec(spec: Mapping[str, Any], gains: Mapping[str, Any]) -> dict[str, Any]:
+    """The controller spec with tuning gains replaced: ``c1``, ``c`` and ``c_d`` go into its
+    ``surface``, the others (``k_s``, ``alpha``, ``eta``) at the top level."""
+    out = copy.deepcopy(dict(spec))
+    for name, value in gains.items():
+        if name in ("c1", "c", "c_d"):
+            out["surface"] = {**out.get("surface", {}), name: value}
+        else:
+            out[name] = value
+    return out

@@ -11,9 +11,7 @@ through the core, and refused with the reason if that fails (the old gains stay)
 
 from __future__ import annotations
 
-import copy
 import time
-from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -25,7 +23,7 @@ from sensor_msgs.msg import JointState
 from ..core.errors import ConfigurationError, DesignError
 from ..core.observer import Estimate, estimate_names
 from ..core.sampled import SampledController, period_ns, stamp_seconds
-from ..core.scenario import build_controller
+from ..core.scenario import build_controller, tuned_spec
 from .diagnostics import ERROR, OK, WARN, Diagnostics, SampleStats, ThrottledLog
 from .messages import (
     JointReader,
@@ -49,17 +47,6 @@ from .runner import run_node
 #: Tuning gains that may be changed at run time, with their ranges.
 GAIN_RANGES = {"k_s": (1e-6, 1e5), "alpha": (1e-6, 1e5), "eta": (0.0, 1e5), "c1": (1e-6, 1e5)}
 STATE_NAMES = ("u", "u_unsaturated", "sigma", "sigma_star", "saturated")
-
-
-def tuned_spec(spec: Mapping[str, Any], gains: Mapping[str, Any]) -> dict[str, Any]:
-    """The scenario's controller spec with the tuning gains replaced."""
-    out = copy.deepcopy(dict(spec))
-    for name, value in gains.items():
-        if name in ("c1", "c", "c_d"):
-            out["surface"] = {**out.get("surface", {}), name: value}
-        else:
-            out[name] = value
-    return out
 
 
 class ControllerNode(Node):
@@ -91,7 +78,10 @@ class ControllerNode(Node):
         # Raw: the bytes are decoded here (messages.py says why).
         self.create_subscription(JointState, "estimate", self.on_estimate, qos, raw=True)
         self.create_subscription(JointState, "setpoint", self.on_setpoint, qos, raw=True)
-        self.add_on_set_parameters_callback(self.on_set_parameters)
+        # Validate in the set callback, apply after it (as ros2/demos do).
+        self._checked: tuple[dict[str, Any], dict[str, Any], Any] | None = None
+        self.add_on_set_parameters_callback(self.check_gains)
+        self.add_post_set_parameters_callback(self.apply_gains)
         self.log = ThrottledLog(self)
         self.setpoints: dict[int, float] = {}
         self.latest_r: float | None = None
@@ -133,9 +123,11 @@ class ControllerNode(Node):
         self.spec = tuned_spec(self.spec, gains)
         return gains
 
-    def on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        """Check a new set of gains as a whole; refuse it with the reason, keeping the old."""
+    def check_gains(self, params: list[Parameter]) -> SetParametersResult:
+        """Validate a new set of gains as a whole, by designing the controller through the core;
+        refuse it with the reason (the old gains stay). Applied by :meth:`apply_gains`."""
         new = dict(self.gains)
+        self._checked = None
         try:
             for p in params:
                 if p.name in GAIN_RANGES:
@@ -152,10 +144,18 @@ class ControllerNode(Node):
             reason = f"refused: {exc}"
             self.get_logger().warning(f"parameter update {reason}")
             return SetParametersResult(successful=False, reason=reason)
+        self._checked = (new, spec, controller)
+        return SetParametersResult(successful=True)
+
+    def apply_gains(self, _params: list[Parameter]) -> None:
+        """After rclpy has accepted the parameters: swap in the controller checked for them."""
+        checked, self._checked = self._checked, None
+        if checked is None:
+            return
+        new, spec, controller = checked
         self.sampled.replace(controller)
         self.gains, self.spec = new, spec
         self.get_logger().info(f"gains updated: {new}")
-        return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------ inputs
     def on_setpoint(self, data: bytes) -> None:

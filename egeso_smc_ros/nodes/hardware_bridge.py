@@ -38,6 +38,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
+from ..core.calibration import Calibration
 from ..core.errors import ConfigurationError
 from ..core.plant import SLFM_JOINTS
 from ..core.safety import COMMAND_TIMEOUT, MEASUREMENT_STALE, SafetyLayer, SafetyLimits
@@ -68,19 +69,6 @@ ESTOP_QOS = QoSProfile(
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 LEVELS = {"ok": OK, "warn": WARN, "error": ERROR}
-
-
-class Calibration:
-    """Driver units to rad: value = sign * scale * (raw - offset), offset in driver units."""
-
-    def __init__(self, scale: float, offset: float, sign: float) -> None:
-        self.scale, self.offset, self.sign = scale, offset, sign
-
-    def position(self, raw: float) -> float:
-        return self.sign * self.scale * (raw - self.offset)
-
-    def rate(self, raw: float) -> float:
-        return self.sign * self.scale * raw
 
 
 def joint_values(msg: JointState, names: tuple[str, ...], field: str) -> list[float]:

@@ -24,7 +24,7 @@ from sensor_msgs.msg import JointState
 
 from ..core.plant import SLFM_JOINTS, SLFM_STATE_NAMES
 from ..core.safety import SafetyLayer, SafetyLimits
-from ..core.sampled import SampledPlant, period_ns, stamp_seconds
+from ..core.sampled import LockstepInputs, PeriodClock, SampledPlant, period_ns, stamp_seconds
 from .diagnostics import ERROR, OK, WARN, Diagnostics, LatencyHistogram, SampleStats, ThrottledLog
 from .messages import (
     JointReader,
@@ -140,8 +140,8 @@ class PlantSimulator(Node):
         self.k = 0
         self.u_applied = 0.0  # held over the current period
         self.w = 0.0  # held external disturbance
-        self.w_by_stamp: dict[int, float] = {}
-        self.command_for_sample: float | None = None
+        self.inputs = LockstepInputs(self.use_disturbance)  # what a lockstep sample waits for
+        self.period_clock = PeriodClock(self.dt)  # real time
         self.sample_wall = 0.0  # wall time the current sample was published
         # Real time: wall time each recent sample was published, for the latency of its answer.
         self.published_wall: dict[int, float] = {}
@@ -149,12 +149,10 @@ class PlantSimulator(Node):
         self.start_ns = 0
         self.started = False
         self.finished = False
-        self.missed = 0
         self.timeouts = 0
         self.saturated = False
         self.latency = LatencyHistogram()
         self.faults: list[str] = []
-        self._next_tick = 0.0
         self.run_start = self.run_end = float("nan")  # perf_counter at the first and last sample
         self.stats = SampleStats()  # one entry per step: rate and RK4 time
         self.stop_requested = False  # read by the process runner
@@ -176,6 +174,7 @@ class PlantSimulator(Node):
         the loop's critical path). Topics nobody listens to are not published (each costs CPU)."""
         ns = self.sample_stamp_ns()
         self.sample_ns = ns
+        self.inputs.expect(ns)
         x = self.sim.x.tolist()
         self.sample_wall = time.perf_counter()
         if self.timing != LOCKSTEP:
@@ -229,10 +228,9 @@ class PlantSimulator(Node):
         now = time.perf_counter()
         answered = msg.stamp_ns
         if self.timing == LOCKSTEP:
-            if not self.started or answered != self.sample_ns or self.command_for_sample is not None:
+            if not self.started or not self.inputs.offer_command(answered, u):
                 return  # a duplicate or a stale answer
             self.latency.add(now - self.sample_wall)
-            self.command_for_sample = u
             self.try_lockstep_step()
         else:
             # Latency: from publishing the measurement to the command answering it, here.
@@ -249,9 +247,7 @@ class PlantSimulator(Node):
             self.log.warn("disturbance", f"disturbance: dropped ({exc})")
             return
         if self.timing == LOCKSTEP:
-            ns = msg.stamp_ns
-            if ns >= self.sample_ns:
-                self.w_by_stamp[ns] = w
+            if self.inputs.offer_disturbance(msg.stamp_ns, w):
                 self.try_lockstep_step()
         else:
             self.w = w
@@ -269,13 +265,12 @@ class PlantSimulator(Node):
         return all(needed)
 
     def try_lockstep_step(self) -> None:
-        if self.command_for_sample is None:
+        taken = self.inputs.take()
+        if taken is None:
             return
-        if self.use_disturbance:
-            if self.sample_ns not in self.w_by_stamp:
-                return
-            self.w = self.w_by_stamp.pop(self.sample_ns)
-        u, self.command_for_sample = self.command_for_sample, None
+        u, w = taken
+        if w is not None:
+            self.w = w
         if self.end_reached():
             self.finish()
             return
@@ -297,7 +292,7 @@ class PlantSimulator(Node):
         waited = time.perf_counter() - self.sample_wall
         if waited > self.lockstep_timeout:
             self.timeouts += 1
-            missing = "command" if self.command_for_sample is None else "disturbance w"
+            missing = self.inputs.waiting_for() or "nothing"
             self.log.warn(
                 "lockstep",
                 f"lockstep: no {missing} for sample t = {self.sample_ns * 1e-9:.3f} s "
@@ -326,16 +321,14 @@ class PlantSimulator(Node):
                 return
             self.start_ns = self.get_clock().now().nanoseconds
             self.start_run()
-            self._next_tick = now + self.dt
+            self.period_clock.start(now)
             self.publish_sample()
             return
-        if self.finished or now < self._next_tick - 0.5 * self.dt:
-            return  # done, or an early wake-up
         # The physics never waits: periods without a tick are integrated all the same (with the
         # held command) and counted as missed.
-        periods = 1 + max(0, int((now - self._next_tick) / self.dt))
-        self.missed += periods - 1
-        self._next_tick += periods * self.dt
+        periods = 0 if self.finished else self.period_clock.periods(now)
+        if periods == 0:
+            return  # done, or an early wake-up
         # No command for command_timeout: the safety layer holds 0 V (said once in the log).
         u = self.safety.output(now)
         if self.k > 0 and not self.safety.command_fresh(now):
@@ -376,7 +369,7 @@ class PlantSimulator(Node):
             "rate_hz": self.stats.report()["rate_hz"],
             "steps": self.k,
             "sim_time_s": self.k * self.dt,
-            "missed_periods": self.missed,
+            "missed_periods": self.period_clock.missed,
             **published_counts(*self.recorded_publishers),
             "command_timeouts": self.timeouts,
             "latency_p50_s": self.latency.percentile(50),

@@ -26,7 +26,7 @@ from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from ..bag import DEFAULT_TOPICS, STORAGES, BagWriter, rosbags_qos
+from ..runs.bag import DEFAULT_TOPICS, STORAGES, BagWriter, rosbags_qos
 from .diagnostics import ERROR, OK, WARN, Diagnostics
 from .messages import steady_clock
 from .parameters import declare_bool, declare_float, declare_string
@@ -41,7 +41,7 @@ def message_class(msgtype: str) -> Any:
 
 
 class Recorder(Node):
-    """Raw subscriptions into a :class:`~egeso_smc_ros.bag.BagWriter`."""
+    """Raw subscriptions into a :class:`~egeso_smc_ros.runs.bag.BagWriter`."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(kwargs.pop("node_name", "recorder"), **kwargs)

@@ -16,7 +16,7 @@ matplotlib.use("Agg")  # files only: never needs a display
 import matplotlib.pyplot as plt
 import numpy as np
 
-from .core.simulation import SimulationResult
+from ..core.simulation import SimulationResult
 
 Results = Mapping[str, SimulationResult]
 

@@ -11,9 +11,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .core.metrics import overshoot, performance_indices, settling_time
-from .core.sampled import stamp_seconds
-from .core.scenario import Scenario
+from ..core.metrics import overshoot, performance_indices, settling_time
+from ..core.sampled import stamp_seconds
+from ..core.scenario import Scenario
 
 
 @dataclass

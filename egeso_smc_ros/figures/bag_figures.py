@@ -20,7 +20,7 @@ import numpy as np
 from .plots import _save
 
 if TYPE_CHECKING:
-    from .analyze import BagRun
+    from ..runs.analysis import BagRun
 
 #: Axis labels of the SLFM (REP-103); other plants get plain names.
 SLFM_UNITS = {

@@ -24,7 +24,7 @@ from rosbags.interfaces import Qos
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from .core.errors import ConfigurationError
+from ..core.errors import ConfigurationError
 
 #: What the closed loop publishes, plus /clock and /diagnostics (relative names resolve in the
 #: recorder's namespace).
