@@ -32,16 +32,11 @@ test_nothing_unsafe_reaches_the_driver (hypothesis)
 from __future__ import annotations
 
 import math
-import os
 import re
 import signal
-import subprocess
-import sys
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
@@ -50,10 +45,9 @@ from hypothesis import strategies as st
 
 rclpy = pytest.importorskip("rclpy")
 
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rcl_interfaces.srv import SetParameters  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
+from ros_harness import SLFM_PARAMS, Probe, Processes, Status, params_file, probe_node  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Bool, Float64MultiArray  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
@@ -62,13 +56,10 @@ from egeso_smc_ros.core.scenario import load_scenario  # noqa: E402
 from egeso_smc_ros.core.simulation import simulate  # noqa: E402
 from egeso_smc_ros.nodes.hardware_bridge import ESTOP_QOS  # noqa: E402
 from egeso_smc_ros.nodes.messages import joint_state, stamp_ns  # noqa: E402
-from egeso_smc_ros.nodes.qos import DIAGNOSTICS_QOS, loop_qos  # noqa: E402
+from egeso_smc_ros.nodes.qos import loop_qos  # noqa: E402
 
 pytestmark = [pytest.mark.slow, pytest.mark.ros]
 
-ROOT = Path(__file__).resolve().parents[1]
-SLFM_PARAMS = ROOT / "config" / "ros" / "slfm.yaml"
-FAKE_DRIVER = ROOT / "test" / "fake_driver.py"
 COMMAND_TOPIC = "forward_command_controller/commands"
 RATE_HZ = 500.0
 PERIOD = 1.0 / RATE_HZ
@@ -77,132 +68,11 @@ VOLTAGE_LIMIT = 10.0
 THETA_MAX = 0.3  # [rad] soft limit used in the real-time tests
 
 
-# ---------------------------------------------------------------- processes
-class Processes:
-    """Node processes of a test, each writing its output to a file."""
-
-    def __init__(self, folder: Path) -> None:
-        self.folder = folder
-        self.procs: dict[str, subprocess.Popen[bytes]] = {}
-        self.env = {
-            **os.environ,
-            "ROS_LOG_DIR": str(folder / "ros_log"),
-            "RCUTILS_COLORIZED_OUTPUT": "0",
-            "PYTHONUNBUFFERED": "1",
-        }
-
-    def start(self, name: str, args: list[str]) -> None:
-        if name == "fake_driver":
-            cmd = [sys.executable, str(FAKE_DRIVER)]
-        else:
-            cmd = [sys.executable, "-m", f"egeso_smc_ros.nodes.{name}"]
-        with open(self.folder / f"{name}.log", "wb") as out:
-            self.procs[name] = subprocess.Popen(
-                [*cmd, "--ros-args", *args], stdout=out, stderr=subprocess.STDOUT, cwd=ROOT, env=self.env
-            )
-
-    def log(self, name: str) -> str:
-        path = self.folder / f"{name}.log"
-        return path.read_text(errors="replace") if path.is_file() else ""
-
-    def check_alive(self) -> None:
-        for name, proc in self.procs.items():
-            if proc.poll() is not None:
-                tail = "\n".join(self.log(name).splitlines()[-20:])
-                raise AssertionError(f"{name} exited with status {proc.returncode}:\n{tail}")
-
-    def stop(self) -> dict[str, int | None]:
-        for proc in self.procs.values():
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-        codes: dict[str, int | None] = {}
-        for name, proc in self.procs.items():
-            try:
-                codes[name] = proc.wait(timeout=5.0)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(timeout=5.0)
-                codes[name] = None
-        return codes
-
-
-def params_file(folder: Path, name: str, sections: dict[str, dict[str, Any]]) -> Path:
-    lines: list[str] = []
-    for node, values in sections.items():
-        lines += [f"/**/{node}:", "  ros__parameters:"]
-        for key, value in values.items():
-            lines.append(f"    {key}: {value!r}" if isinstance(value, str) else f"    {key}: {value}")
-    path = folder / name
-    path.write_text("\n".join(lines) + "\n")
-    return path
-
-
-# ---------------------------------------------------------------- the probe
-@dataclass
-class Status:
-    wall: float
-    level: int
-    message: str
-    values: dict[str, str]
-
-
-@dataclass
-class Probe:
-    ctx: Any
-    node: Any
-    executor: Any
-    diagnostics: list[Status] = field(default_factory=list)
-
-    def on_diagnostics(self, msg: DiagnosticArray) -> None:
-        for s in msg.status:
-            if s.name == "egeso_smc_ros: hardware_bridge":
-                level = s.level[0] if isinstance(s.level, bytes) else int(s.level)
-                values = {kv.key: kv.value for kv in s.values}
-                self.diagnostics.append(Status(time.monotonic(), level, s.message, values))
-
-    def spin_until(self, done: Callable[[], Any], timeout: float, what: str, procs: Processes) -> Any:
-        deadline = time.monotonic() + timeout
-        while True:
-            result = done()
-            if result:
-                return result
-            procs.check_alive()
-            if time.monotonic() > deadline:
-                logs = "\n".join(f"--- {n}\n{procs.log(n)[-3000:]}" for n in procs.procs)
-                raise AssertionError(f"timed out after {timeout} s waiting for {what}\n{logs}")
-            self.executor.spin_once(timeout_sec=0.005)
-
-    def spin_for(self, seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=0.005)
-
-    def call(self, client: Any, request: Any, timeout: float = 10.0) -> Any:
-        assert client.wait_for_service(timeout_sec=timeout), client.srv_name
-        future = client.call_async(request)
-        self.executor.spin_until_future_complete(future, timeout_sec=timeout)
-        assert future.done(), f"no answer from {client.srv_name}"
-        return future.result()
-
-
 @pytest.fixture(scope="module")
 def probe(ros_domain: int) -> Iterator[Probe]:
-    ctx = rclpy.context.Context()
-    rclpy.init(context=ctx, args=[])
-    node = executor = None
-    try:
-        node = rclpy.create_node("bridge_probe", context=ctx, start_parameter_services=False)
-        executor = SingleThreadedExecutor(context=ctx)
-        executor.add_node(node)
-        p = Probe(ctx, node, executor)
-        node.create_subscription(DiagnosticArray, "/diagnostics", p.on_diagnostics, DIAGNOSTICS_QOS)
+    with probe_node("bridge_probe") as p:
+        p.step = 0.005  # the rig runs at 500 Hz
         yield p
-    finally:
-        if executor is not None:
-            executor.shutdown(timeout_sec=2.0)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
 
 
 # ---------------------------------------------------------------- 1. closed loop, lockstep
@@ -248,11 +118,11 @@ def test_closed_loop_through_bridge_equals_core(probe: Probe, tmp_path: Path, ap
         # The bridge first, matched with the probe's joint_states subscription before the loop can
         # start (joint_states is published only while someone listens, as the simulator does).
         for name in ("hardware_bridge", "fake_driver"):
-            procs.start(name, args)
+            procs.start_node(name, args)
         probe.spin_until(lambda: subs[2].get_publisher_count() > 0, 60.0, "the bridge's joint_states", procs)
         probe.spin_for(0.5)
         for name in ("observer", "controller", "reference_generator"):
-            procs.start(name, args)
+            procs.start_node(name, args)
         probe.spin_until(
             lambda: len(command) >= n + 1 and len(measurement) >= n + 1, 120.0, f"{n + 1} samples", procs
         )
@@ -374,7 +244,7 @@ class Rig:
 
     def status(self, since: float, pred: Callable[[Status], bool], what: str, timeout: float = 5.0) -> Status:
         def found() -> Status | None:
-            return next((s for s in self.probe.diagnostics if s.wall >= since and pred(s)), None)
+            return next((s for s in self.probe.statuses("hardware_bridge", since) if pred(s)), None)
 
         return self.probe.spin_until(found, timeout, what, self.procs)
 
@@ -403,8 +273,8 @@ def rig(probe: Probe, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]
     }
     extra = params_file(folder, "rig.yaml", {"hardware_bridge": bridge, "fake_driver": common})
     procs = Processes(folder)
-    procs.start("hardware_bridge", ["--params-file", str(extra)])
-    procs.start("fake_driver", ["--params-file", str(extra)])
+    procs.start_node("hardware_bridge", ["--params-file", str(extra)])
+    procs.start_node("fake_driver", ["--params-file", str(extra)])
     r = Rig(probe, procs)
     try:
         probe.spin_until(lambda: len(r.applied) > 100, 60.0, "the fake driver's state", procs)
@@ -459,7 +329,7 @@ def test_command_watchdog_fires_and_fresh_command_resumes(rig: Rig) -> None:
     rig.probe.spin_for(0.3)
     held = [u for w, u in rig.forwarded if w >= zero_at]
     assert len(held) > 100 and all(u == 0.0 for u in held)  # forwarded every period, 0 V
-    latest = rig.probe.diagnostics[-1]
+    latest = rig.probe.statuses("hardware_bridge")[-1]
     if latest.values.get("latched"):
         # A driver stall on a loaded machine latched a measurement fault meanwhile (a real
         # fault, correctly held): clear it, so that what follows is about the command alone.

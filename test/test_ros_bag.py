@@ -9,22 +9,18 @@ from __future__ import annotations
 
 import csv
 import math
-import os
 import signal
 import subprocess
-import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from ros_harness import SLFM_PARAMS, Probe, Processes  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
@@ -33,26 +29,17 @@ from egeso_smc_ros.core.metrics import performance_indices  # noqa: E402
 from egeso_smc_ros.core.scenario import find_scenario, load_scenario  # noqa: E402
 from egeso_smc_ros.core.simulation import simulate  # noqa: E402
 from egeso_smc_ros.nodes.messages import joint_state  # noqa: E402
-from egeso_smc_ros.nodes.qos import DIAGNOSTICS_QOS, recorded_qos  # noqa: E402
+from egeso_smc_ros.nodes.qos import recorded_qos  # noqa: E402
 from egeso_smc_ros.runs import analysis, closed_loop  # noqa: E402
 from egeso_smc_ros.runs.bag import read_bag  # noqa: E402
 
 pytestmark = [pytest.mark.slow, pytest.mark.ros]
 
-ROOT = Path(__file__).resolve().parents[1]
-SLFM_PARAMS = ROOT / "config" / "ros" / "slfm.yaml"
-
 
 # ---------------------------------------------------------------- helpers
 def start(args: list[str], log: Path) -> subprocess.Popen[bytes]:
-    with open(log, "wb") as out:
-        return subprocess.Popen(
-            [sys.executable, "-m", *args],
-            cwd=ROOT,
-            env={**os.environ, "PYTHONUNBUFFERED": "1"},
-            stdout=out,
-            stderr=subprocess.STDOUT,
-        )
+    """``python -m ARGS`` in a :class:`ros_harness.Processes` of its own, logging to ``log``."""
+    return Processes(log.parent).start_module(log.stem, *args, log=log)
 
 
 def recorder(output: Path, log: Path, *params: str) -> subprocess.Popen[bytes]:
@@ -62,51 +49,31 @@ def recorder(output: Path, log: Path, *params: str) -> subprocess.Popen[bytes]:
     return start(args, log)
 
 
-class Probe:
-    """An in-process node: publishes test messages, reads the recorder's /diagnostics."""
+class BagProbe(Probe):
+    """The harness's probe, reading the recorder's /diagnostics."""
 
     def __init__(self) -> None:
-        self.ctx = rclpy.context.Context()
-        rclpy.init(context=self.ctx, args=[])
-        self.node = rclpy.create_node("bag_probe", context=self.ctx, start_parameter_services=False)
-        self.executor = SingleThreadedExecutor(context=self.ctx)
-        self.executor.add_node(self.node)
-        self.recorder_status: dict[str, str] = {}
-        self.recorder_message = ""
-        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, DIAGNOSTICS_QOS)
+        super().__init__("bag_probe")
 
-    def _on_diag(self, msg: DiagnosticArray) -> None:
-        for s in msg.status:
-            if s.name.endswith("recorder"):
-                self.recorder_status = {kv.key: kv.value for kv in s.values}
-                self.recorder_message = s.message
+    @property
+    def recorder_message(self) -> str:
+        found = self.statuses("recorder")
+        return found[-1].message if found else ""
 
     def recorded(self, topic: str) -> int:
-        return int(float(self.recorder_status.get(f"recorded {topic}", "0")))
-
-    def spin_until(self, done: Callable[[], Any], timeout: float, what: str) -> None:
-        end = time.monotonic() + timeout
-        while not done():
-            if time.monotonic() > end:
-                raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-            self.executor.spin_once(timeout_sec=0.01)
-
-    def close(self) -> None:
-        self.executor.shutdown(timeout_sec=2.0)
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.ctx)
+        return int(float(self.latest("recorder").get(f"recorded {topic}", "0")))
 
 
 @pytest.fixture
-def probe(ros_domain: int) -> Iterator[Probe]:
-    p = Probe()
+def probe(ros_domain: int) -> Iterator[BagProbe]:
+    p = BagProbe()
     try:
         yield p
     finally:
         p.close()
 
 
-def publish_measurements(probe: Probe, count: int, rate: float = 500.0) -> None:
+def publish_measurements(probe: BagProbe, count: int, rate: float = 500.0) -> None:
     pub = probe.node.create_publisher(JointState, "measurement", recorded_qos())
     probe.spin_until(lambda: pub.get_subscription_count() > 0, 30.0, "the recorder to subscribe")
     for k in range(count):
@@ -116,7 +83,7 @@ def publish_measurements(probe: Probe, count: int, rate: float = 500.0) -> None:
 
 # ---------------------------------------------------------------- signals close the bag
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_signal_closes_a_complete_bag(probe: Probe, tmp_path: Path, sig: int) -> None:
+def test_signal_closes_a_complete_bag(probe: BagProbe, tmp_path: Path, sig: int) -> None:
     bag = tmp_path / "bag"
     proc = recorder(bag, tmp_path / "recorder.log", "topics:=[measurement]")
     try:
@@ -148,7 +115,7 @@ def test_signal_closes_a_complete_bag(probe: Probe, tmp_path: Path, sig: int) ->
     assert positions == [0.001 * k for k in range(400)]
 
 
-def test_sigkill_leaves_a_readable_truncated_bag(probe: Probe, tmp_path: Path) -> None:
+def test_sigkill_leaves_a_readable_truncated_bag(probe: BagProbe, tmp_path: Path) -> None:
     """Killed mid-stream: everything before the last flush is read, and said to be truncated."""
     bag = tmp_path / "bag"
     proc = recorder(bag, tmp_path / "recorder.log", "topics:=[measurement]", "flush_period:=0.2")
@@ -274,7 +241,7 @@ def test_existing_or_unwritable_output_is_refused(ros_domain: int, tmp_path: Pat
     assert (tmp_path / "taken" / "metadata.yaml").read_text() == "x"
 
 
-def test_topic_with_two_types_is_refused_and_said(probe: Probe, tmp_path: Path) -> None:
+def test_topic_with_two_types_is_refused_and_said(probe: BagProbe, tmp_path: Path) -> None:
     """Two types on one topic: refused if the recorder sees both at once, else recorded under the
     first type and the other said; either way said once, and nothing else recorded for it."""
     probe.node.create_publisher(JointState, "measurement", recorded_qos())

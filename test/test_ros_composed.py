@@ -13,16 +13,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_ros_loop import (
-    SLFM_PARAMS,
-    STOP_WITHIN,
-    TOL,
-    cleanup,
-    core_sampled,
-    exit_times,
-    no_traceback,
-    start,
-)
+from ros_harness import LOOP_NODES, SLFM_PARAMS, STOP_WITHIN, Processes, probe_node
+from test_ros_loop import TOL, core_sampled
 
 from egeso_smc_ros.runs import closed_loop
 from egeso_smc_ros.runs.bag import read_bag
@@ -31,33 +23,23 @@ pytest.importorskip("rclpy")
 
 pytestmark = [pytest.mark.slow, pytest.mark.ros]
 
-LOOP = ("plant_simulator", "observer", "controller", "reference_generator")
+LOOP = LOOP_NODES
 
 
-def composed(folder: Path, nodes: tuple[str, ...], ros_args: list[str], tag: str = "composed"):
-    return start(folder, tag, ["egeso_smc_ros.nodes.composed", *nodes, "--ros-args", *ros_args])
+def composed(procs: Processes, nodes: tuple[str, ...], ros_args: list[str]) -> None:
+    """The composed runner with ``nodes``, as process ``composed``."""
+    procs.start_module("composed", "egeso_smc_ros.nodes.composed", *nodes, "--ros-args", *ros_args)
 
 
 def graph_nodes(timeout: float, wanted: set[tuple[str, str]]) -> set[tuple[str, str]]:
     """(name, namespace) of the nodes in the domain, once ``wanted`` are all there (or timeout)."""
-    import rclpy
-    from rclpy.node import Node
-
-    context = rclpy.Context()
-    rclpy.init(context=context, args=[])
-    node = Node("composed_test_probe", context=context, start_parameter_services=False)
-    try:
+    with probe_node("composed_test_probe") as probe:
         end = time.monotonic() + timeout
         seen: set[tuple[str, str]] = set()
-        while time.monotonic() < end:
-            seen = set(node.get_node_names_and_namespaces())
-            if wanted <= seen:
-                break
-            time.sleep(0.1)
+        while time.monotonic() < end and not wanted <= seen:
+            probe.spin_for(0.1)
+            seen = set(probe.node.get_node_names_and_namespaces())
         return seen
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
 
 
 @pytest.mark.parametrize("layout", ["composed", "separate"])
@@ -81,8 +63,8 @@ def test_every_layout_with_recorder_equals_core(ros_domain: int, tmp_path: Path,
 def test_node_targeted_arguments_reach_one_node_of_the_process(ros_domain: int, tmp_path: Path) -> None:
     """``-r observer:__ns:=/elsewhere`` moves the observer alone; the simulator, seeing no
     subscriber of its measurement, waits for peers; SIGTERM stops the process in 2 s, status 0."""
-    p = composed(tmp_path, LOOP, ["--params-file", str(SLFM_PARAMS), "-r", "observer:__ns:=/elsewhere"])
-    with cleanup([p]):
+    with Processes(tmp_path) as procs:
+        composed(procs, LOOP, ["--params-file", str(SLFM_PARAMS), "-r", "observer:__ns:=/elsewhere"])
         wanted = {
             ("plant_simulator", "/"),
             ("controller", "/"),
@@ -90,17 +72,18 @@ def test_node_targeted_arguments_reach_one_node_of_the_process(ros_domain: int, 
             ("observer", "/elsewhere"),
         }
         seen = graph_nodes(30.0, wanted)
-        assert wanted <= seen, f"graph: {sorted(seen)}\n{p.output()}"
+        assert wanted <= seen, f"graph: {sorted(seen)}\n{procs.log('composed')}"
         assert ("observer", "/") not in seen
         time.sleep(1.0)
-        assert p.proc.poll() is None, p.output()
-        assert "waiting for peers" in p.output() and "peers found" not in p.output(), p.output()
+        procs.check_alive()
+        log = procs.log("composed")
+        assert "waiting for peers" in log and "peers found" not in log, log
         sent = time.monotonic()
-        p.proc.send_signal(signal.SIGTERM)
-        code, elapsed = exit_times([p], sent)[p.name]
-    assert code == 0, f"status {code}:\n{p.output()}"
+        procs.signal("composed", signal.SIGTERM)
+        code, elapsed = procs.exit_times(sent)["composed"]
+    assert code == 0, f"status {code}:\n{procs.log('composed')}"
     assert elapsed <= STOP_WITHIN, f"{elapsed:.2f} s from SIGTERM to exit"
-    no_traceback(p)
+    procs.no_traceback("composed")
 
 
 def test_run_of_a_duration_ends_the_process_when_asked(ros_domain: int, tmp_path: Path) -> None:
@@ -108,12 +91,12 @@ def test_run_of_a_duration_ends_the_process_when_asked(ros_domain: int, tmp_path
     composed loop stops by itself once the run is complete, status 0."""
     args = ["--params-file", str(SLFM_PARAMS)]
     args += ["-p", "plant_simulator:duration:=0.5", "-p", "plant_simulator:exit_when_finished:=true"]
-    p = composed(tmp_path, LOOP, args)
-    with cleanup([p]):
-        code, elapsed = p.wait(60.0)
-    assert code == 0, f"status {code} after {elapsed:.1f} s:\n{p.output()}"
-    assert "run complete: 500 steps" in p.output(), p.output()
-    no_traceback(p)
+    with Processes(tmp_path) as procs:
+        composed(procs, LOOP, args)
+        code, elapsed = procs.wait("composed", 60.0)
+    assert code == 0, f"status {code} after {elapsed:.1f} s:\n{procs.log('composed')}"
+    assert "run complete: 500 steps" in procs.log("composed"), procs.log("composed")
+    procs.no_traceback("composed")
 
 
 def test_recorder_in_the_loop_process_closes_its_bag_on_sigint(ros_domain: int, tmp_path: Path) -> None:
@@ -122,18 +105,19 @@ def test_recorder_in_the_loop_process_closes_its_bag_on_sigint(ros_domain: int, 
     bag = tmp_path / "bag"
     args = ["--params-file", str(SLFM_PARAMS), "-p", f"recorder:output:={bag}"]
     args += ["-p", "plant_simulator:required_recorders:=1"]
-    p = composed(tmp_path, (*LOOP, "recorder"), args)
-    with cleanup([p]):
+    with Processes(tmp_path) as procs:
+        composed(procs, (*LOOP, "recorder"), args)
         end = time.monotonic() + 60.0
         while not (bag / "bag.mcap").exists() or (bag / "bag.mcap").stat().st_size < 500_000:
-            assert time.monotonic() < end and p.proc.poll() is None, p.output()
+            assert time.monotonic() < end, procs.log("composed")
+            procs.check_alive()
             time.sleep(0.05)
         sent = time.monotonic()
-        p.proc.send_signal(signal.SIGINT)
-        code, elapsed = exit_times([p], sent)[p.name]
-    assert code == 0, f"status {code}:\n{p.output()}"
+        procs.signal("composed", signal.SIGINT)
+        code, elapsed = procs.exit_times(sent)["composed"]
+    assert code == 0, f"status {code}:\n{procs.log('composed')}"
     assert elapsed <= STOP_WITHIN + 5.0, f"{elapsed:.2f} s (budget: 2 s plus the recorder's finish_timeout)"
-    no_traceback(p)
+    procs.no_traceback("composed")
     assert (bag / "metadata.yaml").is_file(), "the bag was not closed"
     contents = read_bag(bag)
     truth = [m.stamp_ns for m in contents.messages("ground_truth")]
@@ -144,8 +128,8 @@ def test_recorder_in_the_loop_process_closes_its_bag_on_sigint(ros_domain: int, 
 
 
 def test_unknown_node_exits_2_with_one_line(tmp_path: Path) -> None:
-    p = composed(tmp_path, ("plant_simulator", "no_such_node"), [])
-    with cleanup([p]):
-        code, _ = p.wait(30.0)
-    lines = p.lines()
-    assert code == 2 and len(lines) == 1 and "no_such_node" in lines[0], p.output()
+    with Processes(tmp_path) as procs:
+        composed(procs, ("plant_simulator", "no_such_node"), [])
+        code, _ = procs.wait("composed", 30.0)
+    lines = procs.lines("composed")
+    assert code == 2 and len(lines) == 1 and "no_such_node" in lines[0], procs.log("composed")

@@ -45,22 +45,18 @@ override file uses the key ``/**/plant_simulator``, since a bare ``plant_simulat
 from __future__ import annotations
 
 import math
-import os
 import re
 import signal
-import subprocess
-import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from itertools import pairwise
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-CONFIG = ROOT / "config" / "ros" / "slfm.yaml"
+CONFIG = Path(__file__).resolve().parents[1] / "config" / "ros" / "slfm.yaml"
 NODES = ("plant_simulator", "observer", "controller", "reference_generator")
 STATE = ("theta", "alpha", "theta_dot", "alpha_dot")
 COMMAND_TIMEOUT = 0.05
@@ -68,88 +64,17 @@ DT = 0.001
 
 rclpy = pytest.importorskip("rclpy")
 
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rcl_interfaces.srv import GetParameters, SetParameters, SetParametersAtomically  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter, parameter_value_to_python  # noqa: E402
+from ros_harness import Probe, Processes, Status  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
 from egeso_smc_ros.core.observer import estimate_names  # noqa: E402
 from egeso_smc_ros.nodes.messages import joint_state, stamp_ns  # noqa: E402
-from egeso_smc_ros.nodes.qos import DIAGNOSTICS_QOS, loop_qos  # noqa: E402
+from egeso_smc_ros.nodes.qos import loop_qos  # noqa: E402
 
 
-# ---------------------------------------------------------------- node processes
-class LoopProcesses:
-    """The node processes of one test; output of each start goes to its own log file."""
-
-    def __init__(self, folder: Path, ros_args: Sequence[str]) -> None:
-        self.folder = folder
-        self.ros_args = list(ros_args)
-        self.procs: dict[str, subprocess.Popen[bytes]] = {}
-        self.every: list[subprocess.Popen[bytes]] = []
-        self.logs: dict[str, list[Path]] = {}
-        self.env = {
-            **os.environ,
-            "ROS_LOG_DIR": str(folder / "ros_log"),
-            "RCUTILS_COLORIZED_OUTPUT": "0",
-            "RCUTILS_LOGGING_BUFFERED_STREAM": "0",
-            "PYTHONUNBUFFERED": "1",
-        }
-
-    def start(self, name: str) -> subprocess.Popen[bytes]:
-        runs = self.logs.setdefault(name, [])
-        log = self.folder / f"{name}.{len(runs)}.log"
-        runs.append(log)
-        cmd = [sys.executable, "-m", f"egeso_smc_ros.nodes.{name}", "--ros-args", *self.ros_args]
-        with open(log, "wb") as out:
-            proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, cwd=ROOT, env=self.env)
-        self.procs[name] = proc
-        self.every.append(proc)
-        return proc
-
-    def start_all(self) -> None:
-        for name in NODES:
-            self.start(name)
-
-    def kill(self, name: str) -> None:
-        """SIGKILL: no shutdown, no goodbye to DDS."""
-        proc = self.procs.pop(name)
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=10)
-
-    def log(self, name: str) -> str:
-        return "".join(p.read_text(errors="replace") for p in self.logs.get(name, []))
-
-    def tail(self, name: str, lines: int = 15) -> str:
-        return "\n".join(self.log(name).strip().splitlines()[-lines:])
-
-    def check_alive(self) -> None:
-        for name, proc in self.procs.items():
-            code = proc.poll()
-            if code is not None:
-                raise AssertionError(f"{name} exited with status {code}:\n{self.tail(name)}")
-
-    def stop(self, grace: float = 10.0) -> dict[str, int | None]:
-        """SIGINT the running nodes, SIGKILL what is left after ``grace`` s; their exit codes."""
-        for proc in self.every:
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-        end = time.monotonic() + grace
-        codes: dict[str, int | None] = {}
-        for name, proc in self.procs.items():
-            try:
-                codes[name] = proc.wait(timeout=max(0.1, end - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                codes[name] = None
-        for proc in self.every:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait(timeout=10)
-        return codes
-
-
-# ---------------------------------------------------------------- the probe node
+# ---------------------------------------------------------------- the probe
 @dataclass
 class Sample:
     wall: float  # time.monotonic() on receipt
@@ -157,27 +82,12 @@ class Sample:
     values: dict[str, float]
 
 
-@dataclass
-class Status:
-    wall: float
-    name: str
-    level: int
-    message: str
-    values: dict[str, str]
+class LoopProbe(Probe):
+    """The harness's probe, also recording ground truth."""
 
-    def number(self, key: str) -> float:
-        return float(self.values[key])
-
-
-@dataclass
-class Probe:
-    """An rclpy node of its own context recording ground_truth and /diagnostics."""
-
-    ctx: Any
-    node: Any
-    executor: Any
-    truth: list[Sample] = field(default_factory=list)
-    diagnostics: list[Status] = field(default_factory=list)
+    def __init__(self) -> None:
+        super().__init__("fault_probe")
+        self.truth: list[Sample] = []
 
     def watch_truth(self, topic: str, reliable: bool) -> None:
         def on_truth(msg: JointState) -> None:
@@ -186,73 +96,28 @@ class Probe:
 
         self.node.create_subscription(JointState, topic, on_truth, loop_qos(reliable, depth=1000))
 
-    def on_diagnostics(self, msg: DiagnosticArray) -> None:
-        now = time.monotonic()
-        for s in msg.status:
-            level = s.level[0] if isinstance(s.level, bytes) else int(s.level)
-            values = {kv.key: kv.value for kv in s.values}
-            self.diagnostics.append(Status(now, s.name, level, s.message, values))
-
-    def statuses(self, node: str, since: float = -math.inf) -> list[Status]:
-        return [s for s in self.diagnostics if s.name == f"egeso_smc_ros: {node}" and s.wall >= since]
-
-    def spin_until(
-        self,
-        done: Callable[[], Any],
-        timeout: float,
-        what: str,
-        procs: LoopProcesses | None = None,
-    ) -> Any:
-        """Spin until ``done()`` is truthy (and return it); fail after ``timeout`` s or if a node dies."""
-        deadline = time.monotonic() + timeout
-        checked = -math.inf
-        while True:
-            now = time.monotonic()
-            if now - checked >= 0.01:  # spin several callbacks between checks at high rates
-                checked = now
-                result = done()
-                if result:
-                    return result
-                if procs is not None:
-                    procs.check_alive()
-                if now > deadline:
-                    names = procs.procs if procs is not None else {}
-                    logs = "\n".join(f"--- {n}\n{procs.tail(n)}" for n in names)
-                    raise AssertionError(f"timed out after {timeout} s waiting for {what}\n{logs}")
-            self.executor.spin_once(timeout_sec=0.01)
-
-    def spin_for(self, seconds: float, procs: LoopProcesses | None = None) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=0.01)
-        if procs is not None:
-            procs.check_alive()
-
-    def call(self, client: Any, request: Any, timeout: float = 10.0) -> Any:
-        future = client.call_async(request)
-        self.executor.spin_until_future_complete(future, timeout_sec=timeout)
-        assert future.done(), f"no answer from {client.srv_name} within {timeout} s"
-        return future.result()
-
 
 @pytest.fixture
-def probe(ros_domain: int) -> Iterator[Probe]:
-    ctx = rclpy.context.Context()
-    rclpy.init(context=ctx, args=[])
-    node = executor = None
+def probe(ros_domain: int) -> Iterator[LoopProbe]:
+    p = LoopProbe()
     try:
-        node = rclpy.create_node("fault_probe", context=ctx, start_parameter_services=False)
-        executor = SingleThreadedExecutor(context=ctx)
-        executor.add_node(node)
-        p = Probe(ctx, node, executor)
-        node.create_subscription(DiagnosticArray, "/diagnostics", p.on_diagnostics, DIAGNOSTICS_QOS)
         yield p
     finally:
-        if executor is not None:
-            executor.shutdown(timeout_sec=2.0)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
+        p.close()
+
+
+class LoopProcesses(Processes):
+    """The loop's node processes, each started with the same ROS arguments."""
+
+    def __init__(self, folder: Path, ros_args: Sequence[str]) -> None:
+        super().__init__(folder)
+        self.ros_args = list(ros_args)
+
+    def start_all(self) -> None:
+        self.start_loop(self.ros_args)
+
+    def restart(self, node: str) -> None:
+        self.start_node(node, self.ros_args)
 
 
 def override_file(folder: Path, **plant: Any) -> Path:
@@ -290,7 +155,7 @@ def no_tracebacks(procs: LoopProcesses) -> None:
 # ---------------------------------------------------------------- 1. dead controller
 @pytest.mark.slow
 @pytest.mark.ros
-def test_dead_controller_watchdog_and_recovery(probe: Probe, tmp_path: Path, record_property) -> None:
+def test_dead_controller_watchdog_and_recovery(probe: LoopProbe, tmp_path: Path, record_property) -> None:
     procs = LoopProcesses(
         tmp_path,
         ros_args(tmp_path, "-p", "timing:=realtime", duration=0.0, command_timeout=COMMAND_TIMEOUT),
@@ -347,7 +212,7 @@ def test_dead_controller_watchdog_and_recovery(probe: Probe, tmp_path: Path, rec
 
         # Restart the controller: the loop resumes.
         restart_ns, restart_wall, i_restart = time.time_ns(), time.monotonic(), len(probe.truth)
-        procs.start("controller")
+        procs.restart("controller")
 
         def resumed() -> Sample | None:
             return first(probe.truth, i_restart, lambda s: s.stamp > restart_ns and s.values["u_prev"] != 0.0)
@@ -395,7 +260,7 @@ def test_dead_controller_watchdog_and_recovery(probe: Probe, tmp_path: Path, rec
 # ---------------------------------------------------------------- 2. malformed inputs
 @pytest.mark.slow
 @pytest.mark.ros
-def test_malformed_inputs_dropped_with_throttled_warning(probe: Probe, tmp_path: Path) -> None:
+def test_malformed_inputs_dropped_with_throttled_warning(probe: LoopProbe, tmp_path: Path) -> None:
     procs = LoopProcesses(tmp_path, ros_args(tmp_path, duration=0.0))
     probe.watch_truth("ground_truth", reliable=True)
     topics = ("command", "disturbance", "setpoint", "measurement", "estimate")
@@ -511,7 +376,7 @@ def test_malformed_inputs_dropped_with_throttled_warning(probe: Probe, tmp_path:
 # ---------------------------------------------------------------- 3. parameters
 @pytest.mark.slow
 @pytest.mark.ros
-def test_controller_parameter_refusal(probe: Probe, tmp_path: Path) -> None:
+def test_controller_parameter_refusal(probe: LoopProbe, tmp_path: Path) -> None:
     procs = LoopProcesses(tmp_path, ros_args(tmp_path, duration=0.0))
     set_client = probe.node.create_client(SetParameters, "/controller/set_parameters")
     atomic_client = probe.node.create_client(SetParametersAtomically, "/controller/set_parameters_atomically")
@@ -616,7 +481,7 @@ def test_controller_parameter_refusal(probe: Probe, tmp_path: Path) -> None:
 # ---------------------------------------------------------------- 4. namespace
 @pytest.mark.slow
 @pytest.mark.ros
-def test_loop_runs_in_a_namespace(probe: Probe, tmp_path: Path) -> None:
+def test_loop_runs_in_a_namespace(probe: LoopProbe, tmp_path: Path) -> None:
     duration = 1.0
     procs = LoopProcesses(
         tmp_path,

@@ -44,19 +44,15 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import re
 import signal
-import subprocess
-import sys
 import time
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
-from dataclasses import dataclass
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 import pytest
+from ros_harness import LOOP_NODES, SLFM_PARAMS, STOP_WITHIN, Processes
 
 from egeso_smc_ros.core.metrics import performance_indices
 from egeso_smc_ros.core.scenario import load_scenario
@@ -68,9 +64,7 @@ pytest.importorskip("rclpy")
 
 pytestmark = [pytest.mark.slow, pytest.mark.ros]
 
-ROOT = Path(__file__).resolve().parents[1]
-NODES = ("plant_simulator", "observer", "controller", "reference_generator")
-SLFM_PARAMS = ROOT / "config" / "ros" / "slfm.yaml"
+NODES = LOOP_NODES
 INDEX_KEYS = (
     "IAE",
     "ISE",
@@ -84,89 +78,10 @@ INDEX_KEYS = (
 )
 TOL = 1e-9
 RUN_TIMEOUT = 90.0  # [s] one bringup run (a 2 s lockstep run takes about 8 s here)
-STOP_WITHIN = 2.0  # [s] from a signal to the exit of a node
 #: Exit statuses of a node stopped by SIGINT/SIGTERM. rclpy installs handlers for both
 #: signals that shut the context down; run_node then returns 0, which is what happens here.
 #: -2 / -15 (killed by the signal itself) would also be an orderly end.
 SIGNAL_EXITS = (0, -signal.SIGINT, -signal.SIGTERM)
-
-
-# ---------------------------------------------------------------- node processes
-@dataclass
-class NodeProcess:
-    """A node (or bringup) subprocess with its stdout and stderr in files."""
-
-    name: str
-    proc: subprocess.Popen[bytes]
-    stdout: Path
-    stderr: Path
-
-    def output(self) -> str:
-        return self.stdout.read_text(errors="replace") + self.stderr.read_text(errors="replace")
-
-    def lines(self) -> list[str]:
-        return [line for line in self.output().splitlines() if line.strip()]
-
-    def wait(self, within: float, start: float | None = None) -> tuple[int | None, float]:
-        start = time.monotonic() if start is None else start
-        try:
-            code = self.proc.wait(timeout=max(0.0, start + within - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            code = None
-        return code, time.monotonic() - start
-
-
-def exit_times(procs: Sequence[NodeProcess], start: float, limit: float = 10.0) -> dict[str, tuple]:
-    """(exit status, seconds from ``start``) of each process, polled every 10 ms; status None
-    for a process still running ``limit`` s after ``start``. Waiting past the 2 s budget
-    tells a slow exit from a hang in the failure message."""
-    times: dict[str, tuple] = {}
-    while len(times) < len(procs) and time.monotonic() - start < limit:
-        for p in procs:
-            if p.name not in times and p.proc.poll() is not None:
-                times[p.name] = (p.proc.returncode, time.monotonic() - start)
-        time.sleep(0.01)
-    return {p.name: times.get(p.name, (None, limit)) for p in procs}
-
-
-def child_env() -> dict[str, str]:
-    """This process's environment (with the fixture's ROS_DOMAIN_ID), output unbuffered."""
-    return {**os.environ, "PYTHONUNBUFFERED": "1"}
-
-
-def start(folder: Path, name: str, args: Sequence[str], tag: str = "") -> NodeProcess:
-    """Start ``python -m ARGS`` in the repository root, output to files in ``folder``."""
-    label = f"{name}{'-' + tag if tag else ''}"
-    out, err = folder / f"{label}.out", folder / f"{label}.err"
-    with open(out, "wb") as fo, open(err, "wb") as fe:
-        proc = subprocess.Popen(
-            [sys.executable, "-m", *args], cwd=ROOT, env=child_env(), stdout=fo, stderr=fe
-        )
-    return NodeProcess(name, proc, out, err)
-
-
-def start_node(folder: Path, node: str, ros_args: Sequence[str], tag: str = "") -> NodeProcess:
-    return start(folder, node, [f"egeso_smc_ros.nodes.{node}", "--ros-args", *ros_args], tag)
-
-
-@contextmanager
-def cleanup(procs: list[NodeProcess]) -> Iterator[list[NodeProcess]]:
-    """Kill whatever is still running of ``procs`` on the way out, pass or fail."""
-    try:
-        yield procs
-    finally:
-        for p in procs:
-            if p.proc.poll() is None:
-                p.proc.kill()
-        for p in procs:
-            try:
-                p.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                pass
-
-
-def no_traceback(p: NodeProcess) -> None:
-    assert "Traceback" not in p.output(), f"{p.name} printed a traceback:\n{p.output()}"
 
 
 # ---------------------------------------------------------------- truth: the core
@@ -199,20 +114,20 @@ def cached_lockstep_run(scenario_name: str, controller: str, duration: float) ->
 @pytest.mark.parametrize("node", NODES)
 def test_node_alone_waits_for_peers(ros_domain: int, tmp_path: Path, node: str) -> None:
     """Alone for 3 s: still running, quiet; SIGINT then stops it within 2 s with status 0."""
-    p = start_node(tmp_path, node, ["--params-file", str(SLFM_PARAMS)])
-    with cleanup([p]):
-        code, _ = p.wait(3.0)
-        assert code is None, f"{node} exited alone with status {code}:\n{p.output()}"
+    with Processes(tmp_path) as procs:
+        procs.start_node(node, ["--params-file", str(SLFM_PARAMS)])
+        code, _ = procs.wait(node, 3.0)
+        assert code is None, f"{node} exited alone with status {code}:\n{procs.log(node)}"
         sent = time.monotonic()
-        p.proc.send_signal(signal.SIGINT)
-        code, elapsed = exit_times([p], sent)[node]
-        assert code == 0, f"{node}: status {code} {elapsed:.2f} s after SIGINT:\n{p.output()}"
+        procs.signal(node, signal.SIGINT)
+        code, elapsed = procs.exit_times(sent)[node]
+        assert code == 0, f"{node}: status {code} {elapsed:.2f} s after SIGINT:\n{procs.log(node)}"
         assert elapsed <= STOP_WITHIN, f"{node} took {elapsed:.2f} s to stop after SIGINT"
-        no_traceback(p)
-        assert "ERROR" not in p.output(), p.output()
+        procs.no_traceback(node)
+        assert "ERROR" not in procs.log(node), procs.log(node)
         if node == "plant_simulator":
-            assert "waiting for peers" in p.output()
-            assert "peers found" not in p.output(), "the simulator started a run without peers"
+            assert "waiting for peers" in procs.log(node)
+            assert "peers found" not in procs.log(node), "the simulator started a run without peers"
 
 
 # ---------------------------------------------------------------- 1. lockstep == core
@@ -275,15 +190,15 @@ def test_bringup_cli_reports_core_indices(ros_domain: int, tmp_path: Path) -> No
     out_json = tmp_path / "run.json"
     args = ["egeso_smc_ros.bringup", "--scenario", scenario_name, "--controller", "proposed"]
     args += ["--duration", str(duration), "--json", str(out_json), "--bag-dir", str(tmp_path / "bags")]
-    p = start(tmp_path, "bringup", args)
-    with cleanup([p]):
-        code, elapsed = p.wait(RUN_TIMEOUT)
-        assert code is not None, f"bringup still running after {elapsed:.0f} s:\n{p.output()}"
-    stdout, stderr = p.stdout.read_text(), p.stderr.read_text()
+    with Processes(tmp_path) as procs:
+        procs.start_module("bringup", *args)
+        code, elapsed = procs.wait("bringup", RUN_TIMEOUT)
+        assert code is not None, f"bringup still running after {elapsed:.0f} s:\n{procs.log('bringup')}"
+    stdout = procs.log("bringup")  # stdout and stderr
     data = json.loads(out_json.read_text()) if out_json.is_file() else None
 
-    assert code == 0, f"status {code}:\n{stdout}\n{stderr}"
-    no_traceback(p)
+    assert code == 0, f"status {code}:\n{stdout}"
+    procs.no_traceback("bringup")
     assert data is not None, "no JSON file written"
     # What it prints: a header with the sample count, the indices and the loop figures.
     assert f"{samples} samples" in stdout, stdout
@@ -319,7 +234,7 @@ def test_bringup_cli_reports_core_indices(ros_domain: int, tmp_path: Path) -> No
 
 
 # ---------------------------------------------------------------- 4. signals in a running loop
-def wait_for_samples(minimum: int, timeout: float, procs: list[NodeProcess]) -> list[int]:
+def wait_for_samples(minimum: int, timeout: float, procs: Processes) -> list[int]:
     """Stamps [ns] of ``ground_truth`` seen from this process until ``minimum`` arrived."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -344,8 +259,7 @@ def wait_for_samples(minimum: int, timeout: float, procs: list[NodeProcess]) -> 
         deadline = time.monotonic() + timeout
         while len(stamps) < minimum and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.1)
-            dead = [f"{p.name}: {p.proc.returncode}" for p in procs if p.proc.poll() is not None]
-            assert not dead, f"nodes exited while the loop should run: {dead}"
+            procs.check_alive()
         executor.shutdown()
         node.destroy_node()
     finally:
@@ -363,43 +277,51 @@ def test_signal_stops_running_loop(ros_domain: int, tmp_path: Path, sigterm_to: 
     until_stopped = tmp_path / "until_stopped.yaml"
     until_stopped.write_text("plant_simulator:\n  ros__parameters:\n    duration: 0.0\n")
     args = ["--params-file", str(SLFM_PARAMS), "--params-file", str(until_stopped)]
-    procs = [start_node(tmp_path, node, args) for node in NODES]
-    with cleanup(procs):
+    with Processes(tmp_path) as procs:
+        procs.start_loop(args)
         stamps = wait_for_samples(300, 60.0, procs)
-        assert len(stamps) >= 300, f"only {len(stamps)} samples in 60 s:\n" + "\n".join(
-            p.output() for p in procs
-        )
+        assert len(stamps) >= 300, f"only {len(stamps)} samples in 60 s:\n{procs.tails()}"
         # Sim time advances one 1 ms sample at a time (a sample the simulator re-sends after
         # its lockstep timeout arrives twice).
         assert np.all(np.diff(stamps) >= 0), "sim time went backwards"
         assert np.all(np.diff(np.unique(stamps)) == 1_000_000), "sim time skipped samples"
-        for p in procs:
-            assert p.proc.poll() is None, f"{p.name} exited:\n{p.output()}"
+        procs.check_alive()
 
         sent = time.monotonic()
-        for p in procs:
-            p.proc.send_signal(signal.SIGTERM if p.name in sigterm_to else signal.SIGINT)
-        results = exit_times(procs, sent)
-        for p in procs:
-            code, elapsed = results[p.name]
-            sig = "SIGTERM" if p.name in sigterm_to else "SIGINT"
-            assert code is not None, f"{p.name} still running {elapsed:.0f} s after {sig}"
-            assert code in SIGNAL_EXITS, f"{p.name}: status {code} after {sig}:\n{p.output()}"
-            no_traceback(p)
+        for node in NODES:
+            procs.signal(node, signal.SIGTERM if node in sigterm_to else signal.SIGINT)
+        results = procs.exit_times(sent)
+        for node in NODES:
+            code, elapsed = results[node]
+            sig = "SIGTERM" if node in sigterm_to else "SIGINT"
+            assert code is not None, f"{node} still running {elapsed:.0f} s after {sig}"
+            assert code in SIGNAL_EXITS, f"{node}: status {code} after {sig}:\n{procs.log(node)}"
+            procs.no_traceback(node)
         slow = {name: round(t, 2) for name, (_, t) in results.items() if t > STOP_WITHIN}
         assert not slow, f"seconds from the signal to the exit beyond {STOP_WITHIN} s: {slow}"
-        assert "peers found, starting the run" in procs[0].output()
+        assert "peers found, starting the run" in procs.log("plant_simulator")
 
 
 # ---------------------------------------------------------------- 5. bad configuration
-def start_all(folder: Path, ros_args: Sequence[str], tag: str) -> list[NodeProcess]:
-    return [start_node(folder, node, ros_args, tag) for node in NODES]
+def run_all_to_exit(folder: Path, ros_args: Sequence[str], timeout: float = 60.0) -> Processes:
+    """The four nodes with ``ros_args``, each expected to exit by itself within ``timeout``."""
+    procs = Processes(folder)
+    with procs:
+        procs.start_loop(ros_args)
+        for node in NODES:
+            code, elapsed = procs.wait(node, timeout)
+            assert code is not None, f"{node} still running after {elapsed:.0f} s:\n{procs.log(node)}"
+    return procs
 
 
-def finish_all(procs: list[NodeProcess], timeout: float = 60.0) -> None:
-    for p in procs:
-        code, elapsed = p.wait(timeout)
-        assert code is not None, f"{p.name} still running after {elapsed:.0f} s:\n{p.output()}"
+def exits_2_with_one_line(procs: Processes, starts: str = "", culprit: str = "") -> None:
+    for node in NODES:
+        code = procs.procs[node].returncode
+        assert code == 2, f"{node}: status {code}:\n{procs.log(node)}"
+        procs.no_traceback(node)
+        lines = procs.lines(node)
+        assert len(lines) == 1, f"{node} printed {len(lines)} lines:\n{procs.log(node)}"
+        assert lines[0].startswith(starts) and culprit in lines[0], lines[0]
 
 
 @pytest.mark.parametrize(
@@ -413,15 +335,8 @@ def finish_all(procs: list[NodeProcess], timeout: float = 60.0) -> None:
 def test_bad_scenario_or_controller_exits_2_with_one_line(
     ros_domain: int, tmp_path: Path, override: str, culprit: str
 ) -> None:
-    procs = start_all(tmp_path, ["--params-file", str(SLFM_PARAMS), "-p", override], "bad")
-    with cleanup(procs):
-        finish_all(procs)
-    for p in procs:
-        assert p.proc.returncode == 2, f"{p.name}: status {p.proc.returncode}:\n{p.output()}"
-        no_traceback(p)
-        lines = p.lines()
-        assert len(lines) == 1, f"{p.name} printed {len(lines)} lines:\n{p.output()}"
-        assert culprit in lines[0], lines[0]
+    procs = run_all_to_exit(tmp_path, ["--params-file", str(SLFM_PARAMS), "-p", override])
+    exits_2_with_one_line(procs, culprit=culprit)
 
 
 def malformed_params(folder: Path) -> Path:
@@ -433,29 +348,12 @@ def malformed_params(folder: Path) -> Path:
 def test_malformed_params_file_fails_cleanly(ros_domain: int, tmp_path: Path) -> None:
     """Status 2, no traceback, one line of output: the node's own, naming the file."""
     bad = malformed_params(tmp_path)
-    procs = start_all(tmp_path, ["--params-file", str(bad)], "yaml")
-    with cleanup(procs):
-        finish_all(procs)
-    for p in procs:
-        assert p.proc.returncode == 2, f"{p.name}: status {p.proc.returncode}:\n{p.output()}"
-        no_traceback(p)
-        lines = p.lines()
-        assert len(lines) == 1, f"{p.name} printed {len(lines)} lines:\n{p.output()}"
-        assert lines[0].startswith("[egeso_smc_ros]"), lines[0]
-        assert str(bad) in lines[0], lines[0]
+    procs = run_all_to_exit(tmp_path, ["--params-file", str(bad)])
+    exits_2_with_one_line(procs, starts="[egeso_smc_ros]", culprit=str(bad))
 
 
 @pytest.mark.parametrize("override", ["rate_hz:=-5.0", "scenario:=5"], ids=["out-of-range", "wrong-type"])
 def test_rejected_parameter_exits_2_with_one_line(ros_domain: int, tmp_path: Path, override: str) -> None:
     """A value rclpy refuses (outside the range, wrong type): status 2, one line naming it."""
-    procs = start_all(tmp_path, ["--params-file", str(SLFM_PARAMS), "-p", override], "param")
-    with cleanup(procs):
-        finish_all(procs)
-    name = override.split(":=")[0]
-    for p in procs:
-        assert p.proc.returncode == 2, f"{p.name}: status {p.proc.returncode}:\n{p.output()}"
-        no_traceback(p)
-        lines = p.lines()
-        assert len(lines) == 1, f"{p.name} printed {len(lines)} lines:\n{p.output()}"
-        assert lines[0].startswith("[egeso_smc_ros] parameter"), lines[0]
-        assert name in lines[0], lines[0]
+    procs = run_all_to_exit(tmp_path, ["--params-file", str(SLFM_PARAMS), "-p", override])
+    exits_2_with_one_line(procs, starts="[egeso_smc_ros] parameter", culprit=override.split(":=")[0])
