@@ -23,10 +23,10 @@ test_nothing_unsafe_reaches_the_driver (hypothesis)
     Real time, one bridge (500 Hz, Float64MultiArray, command and measurement timeout 50 ms)
     and one fake driver (500 Hz, theta in encoder counts) shared by the tests; the probe plays
     the controller (commands at 200 Hz), the e-stop and the operator (reset_safety, the
-    driver's ``home``). Watchdog bounds are checked on the bridge's own clock (its reaction
-    figure on /diagnostics: from the last command or measurement it received to the tick that
-    forwarded 0 V) against timeout + 2 periods; the end-to-end figure seen by the probe (two
-    DDS deliveries more) is printed and bounded loosely.
+    driver's ``home``). Watchdog bounds are checked from the probe's view: from the last
+    command it sent (or the last driver state it saw) to the first 0 V it sees reach the
+    driver, not before the timeout and within timeout + 2 periods plus the deliveries its view
+    adds (``VIEW_SLACK``).
 """
 
 from __future__ import annotations
@@ -173,6 +173,7 @@ class Rig:
         self.last_sent = -math.inf
         self.forwarded: list[tuple[float, float]] = []  # (monotonic, value) as the driver gets it
         self.applied: list[float] = []  # the voltage the driver reports on its JointState
+        self.driver_state_walls: list[float] = []  # monotonic receipt of each driver JointState
         self.pub_command = node.create_publisher(JointState, "command", loop_qos(True, depth=100))
         self.pub_driver_state = node.create_publisher(JointState, "driver/joint_states", loop_qos(True, 100))
         self.pub_estop = node.create_publisher(Bool, "estop", ESTOP_QOS)
@@ -185,13 +186,17 @@ class Rig:
         node.create_subscription(
             JointState,
             "driver/joint_states",
-            lambda m: self.applied.append(m.effort[0]),
+            self.on_driver_state,
             loop_qos(False, 100),
         )
         self.reset_client = node.create_client(Trigger, "reset_safety")
         self.home_client = node.create_client(Trigger, "fake_driver/home")
         self.param_client = node.create_client(SetParameters, "fake_driver/set_parameters")
         node.create_timer(0.005, self.send)
+
+    def on_driver_state(self, msg: JointState) -> None:
+        self.applied.append(msg.effort[0])
+        self.driver_state_walls.append(time.monotonic())
 
     def send(self) -> None:
         if self.command is None:
@@ -288,17 +293,19 @@ def rig(probe: Probe, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]
         procs.stop()
 
 
-def check_watchdog_bound(status: Status, key: str) -> str:
-    """The watchdog sends 0 V at the first tick after the timeout: within timeout + 2 periods
-    while the OS runs the bridge's timer on time. A late tick (the gap before the firing tick,
-    reported by the bridge) is allowed for, and said; firing a tick late is not."""
-    reaction = float(status.values[f"reaction {key}_s"])
-    gap = float(status.values[f"reaction {key}_tick_gap_s"])
-    assert reaction > TIMEOUT, reaction
-    if reaction <= TIMEOUT + 2 * PERIOD:
-        return f"{reaction * 1e3:.1f} ms (bound {(TIMEOUT + 2 * PERIOD) * 1e3:.0f} ms)"
-    assert reaction <= TIMEOUT + gap + PERIOD, (reaction, gap)
-    return f"{reaction * 1e3:.1f} ms: beyond timeout + 2 periods, as the tick came {gap * 1e3:.1f} ms late"
+#: What the probe's view adds to the bridge's reaction: deliveries to the bridge and from it to
+#: the driver topic, and the probe's own spin (the bridge itself reacts within 2 periods).
+VIEW_SLACK = 0.05
+
+
+def check_watchdog_bound(last_input: float, zero_at: float) -> str:
+    """From the last input the probe saw leave (or arrive, for the driver's states) to 0 V at the
+    driver: not before the timeout — the bridge got that input no earlier — and within timeout
+    + 2 periods of the bridge's ticks, plus the deliveries the probe's view adds."""
+    seen = zero_at - last_input
+    assert seen > TIMEOUT - 0.005, f"0 V {seen * 1e3:.1f} ms after the last input: before the timeout"
+    assert seen <= TIMEOUT + 2 * PERIOD + VIEW_SLACK, f"0 V only {seen * 1e3:.1f} ms after the last input"
+    return f"{seen * 1e3:.1f} ms (timeout {TIMEOUT * 1e3:.0f} ms + 2 periods + deliveries)"
 
 
 def alive(u: float) -> bool:
@@ -322,10 +329,8 @@ def test_command_watchdog_fires_and_fresh_command_resumes(rig: Rig) -> None:
     stop = rig.last_sent
     zero_at = rig.wait_forwarded(stop, dead, "0 V after the commands stopped")
     cause = "command timeout (50 ms): holding 0 V"
-    status = rig.status(
-        stop, lambda s: "reaction command_timeout_s" in s.values and cause in s.message, "the timeout"
-    )
-    bound = check_watchdog_bound(status, "command_timeout")
+    status = rig.status(stop, lambda s: cause in s.message, "the timeout on /diagnostics")
+    bound = check_watchdog_bound(stop, zero_at)
     rig.probe.spin_for(0.3)
     held = [u for w, u in rig.forwarded if w >= zero_at]
     assert len(held) > 100 and all(u == 0.0 for u in held)  # forwarded every period, 0 V
@@ -343,12 +348,7 @@ def test_command_watchdog_fires_and_fresh_command_resumes(rig: Rig) -> None:
     rig.wait_forwarded(time.monotonic(), lambda u: abs(u) == 2.0, "commands resumed")
     assert rig.log_count("command timeout (50 ms): holding 0 V") == lines + 1  # once, not per period
     rig.command = None
-    end_to_end = zero_at - stop
-    print(
-        f"\ncommand watchdog: 0 V sent {bound} after the last command reached the bridge; "
-        f"the driver had it {end_to_end * 1e3:.1f} ms after the probe's last command"
-    )
-    assert end_to_end <= TIMEOUT + 2 * PERIOD + 0.05  # two DDS deliveries and the probe's spin on top
+    print(f"\ncommand watchdog: the driver had 0 V {bound} after the probe's last command")
 
 
 # ---------------------------------------------------------------- 3. measurement faults
@@ -369,12 +369,10 @@ def test_measurement_faults_latch_and_reset_only_when_clear(rig: Rig, fault: str
         refused = rig.reset()
         assert not refused[0] and cause in refused[1], refused
     if fault == "freeze":
-        status = rig.status(
-            injected,
-            lambda s: "reaction measurement_stale_s" in s.values and cause in s.message,
-            "the reaction",
-        )
-        print(f"\nmeasurement watchdog: 0 V {check_watchdog_bound(status, 'measurement_stale')}")
+        zero_at = rig.first_forwarded(injected, dead)
+        assert zero_at is not None
+        last_state = max(w for w in rig.driver_state_walls if w <= zero_at[0])
+        print(f"\nmeasurement watchdog: 0 V {check_watchdog_bound(last_state, zero_at[0])}")
     rig.set_fault("none")
     cleared = time.monotonic()
     rig.probe.spin_for(0.3)

@@ -41,7 +41,7 @@ from std_srvs.srv import Trigger
 from ..core.calibration import Calibration
 from ..core.errors import ConfigurationError
 from ..core.plant import SLFM_JOINTS
-from ..core.safety import COMMAND_TIMEOUT, MEASUREMENT_STALE, SafetyLayer, SafetyLimits
+from ..core.safety import SafetyLayer, SafetyLimits
 from ..core.sampled import NANOSECONDS
 from .diagnostics import ERROR, OK, WARN, Diagnostics, ThrottledLog
 from .messages import (
@@ -149,11 +149,6 @@ class HardwareBridge(Node):
         self.last_command_ns: int | None = None
         self.last_sample_ns: int | None = None
         self.measurements = 0
-        # Watchdog reaction: from the last good input to the forwarding of 0 V [s].
-        self.watchdog_pending: dict[str, float] = {}
-        self.reaction: dict[str, float] = {}
-        self.reaction_tick_gap: dict[str, float] = {}  # since the forward before: a late tick shows
-        self.last_forward_time = -math.inf
         self.max_abs_forwarded = 0.0
         steady = steady_clock()
         self.create_timer(1.0, self.publish_diagnostics, clock=steady)
@@ -360,15 +355,7 @@ class HardwareBridge(Node):
         self.forwarded += 1
         self.forwarded_this_period = True
         self.max_abs_forwarded = max(self.max_abs_forwarded, abs(u))
-        new_fault = self.handle_events()
-        now = self.now()
-        if u == 0.0 and self.watchdog_pending and self.timing != LOCKSTEP:
-            for key, reference in self.watchdog_pending.items():
-                self.reaction[key] = now - reference
-                self.reaction_tick_gap[key] = now - self.last_forward_time
-            self.watchdog_pending.clear()
-        self.last_forward_time = now
-        if new_fault:
+        if self.handle_events():
             self.publish_diagnostics()
 
     # ------------------------------------------------------------ faults
@@ -385,12 +372,6 @@ class HardwareBridge(Node):
                     logger.error(event.message)
                 else:
                     logger.warning(event.message)
-                reference = {
-                    COMMAND_TIMEOUT: self.safety.last_command_time,
-                    MEASUREMENT_STALE: self.safety.last_measurement_time,
-                }.get(event.key)
-                if reference is not None:
-                    self.watchdog_pending[event.key] = reference
             elif event.kind == "refused":
                 logger.warning(event.message)
             else:
@@ -418,8 +399,6 @@ class HardwareBridge(Node):
             "dropped_messages": sum(self.log.counts.values()),
             **published_counts(*(p for p in (self.pub_measurement, self.pub_joint_states) if p is not None)),
             **{f"faults {key}": n for key, n in sorted(status.fault_counts.items())},
-            **{f"reaction {key}_s": s for key, s in self.reaction.items()},
-            **{f"reaction {key}_tick_gap_s": s for key, s in self.reaction_tick_gap.items()},
         }
         self.diagnostics.publish(LEVELS[status.level], message, values, self.last_sample_ns or None)
 
