@@ -20,7 +20,7 @@
     alpha_joint: tip
     applied_voltage: driver_effort  # the observer needs the voltage held, not the one last sent
     theta_units: counts
-    theta_counts_per_rev: 4096.0  # SRV02 load-shaft encoder in quadrature
+    theta_counts_per_rev: 4096  # SRV02 load-shaft encoder in quadrature
     theta_offset: 0.0             # [counts] reading at theta = 0 (the card resets it at start)
     theta_sign: 1.0
     alpha_units: volts

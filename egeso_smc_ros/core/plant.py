@@ -186,6 +186,12 @@ SLFM_STATE_NAMES = ("theta", "alpha", "theta_dot", "alpha_dot")
 SLFM_JOINTS = ("servo", "tip")
 
 
+def default_output_joint(state_names: tuple[str, ...]) -> str:
+    """The joint that carries y (and r) on the loop topics: ``servo`` (theta) for the SLFM,
+    ``y`` for any other plant."""
+    return SLFM_JOINTS[0] if state_names == SLFM_STATE_NAMES else "y"
+
+
 def slfm() -> LinearPlant:
     """Single-link flexible manipulator, eq. 42 (SI: rad, rad/s, V); y = theta, Bf = e3."""
     return LinearPlant(

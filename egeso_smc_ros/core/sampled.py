@@ -19,6 +19,10 @@ from .observer import Estimate, ExtendedStateObserver
 from .plant import LinearPlant
 
 NANOSECONDS = 1_000_000_000
+#: How a loop runs: ``lockstep`` (the simulator owns sim time and waits for each command) or
+#: ``realtime`` (wall-clock periods).
+TIMING_MODES = ("lockstep", "realtime")
+LOCKSTEP, REALTIME = TIMING_MODES
 
 
 def period_ns(dt: float) -> int:
@@ -41,6 +45,14 @@ def sample_time(k: int, dt: float) -> float:
 def stamp_seconds(nanoseconds: int) -> float:
     """Seconds from integer nanoseconds (a ROS stamp is sec * 1e9 + nanosec)."""
     return nanoseconds / NANOSECONDS
+
+
+def elapsed_since(previous_ns: int | None, ns: int, nominal_ns: int) -> float | None:
+    """Seconds from sample ``previous_ns`` to ``ns`` where that is not the nominal period (a late
+    or missed sample in real time), else None (the blocks then step over their own period)."""
+    if previous_ns is None or ns - previous_ns == nominal_ns:
+        return None
+    return stamp_seconds(ns - previous_ns)
 
 
 class SampledPlant:

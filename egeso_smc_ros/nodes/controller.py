@@ -22,7 +22,8 @@ from sensor_msgs.msg import JointState
 
 from ..core.errors import ConfigurationError, DesignError
 from ..core.observer import Estimate, estimate_names
-from ..core.sampled import SampledController, period_ns, stamp_seconds
+from ..core.plant import default_output_joint
+from ..core.sampled import SampledController, elapsed_since, period_ns, stamp_seconds
 from ..core.scenario import build_controller, tuned_spec
 from .diagnostics import ERROR, OK, WARN, Diagnostics, SampleStats, ThrottledLog
 from .messages import (
@@ -38,7 +39,6 @@ from .parameters import (
     declare_float,
     declare_loop_parameters,
     declare_string,
-    default_output_joint,
     float_descriptor,
 )
 from .qos import loop_subscription_qos
@@ -203,11 +203,7 @@ class ControllerNode(Node):
     def answer(self, ns: int, est: Estimate, r: float) -> None:
         start = time.perf_counter()
         t = stamp_seconds(ns)
-        gap = (
-            None
-            if self.last_ns is None or ns - self.last_ns == self.dt_ns
-            else stamp_seconds(ns - self.last_ns)
-        )
+        gap = elapsed_since(self.last_ns, ns, self.dt_ns)
         out = self.sampled.update(t, est, r, elapsed=gap)
         u = out.u
         if not np.isfinite(u):

@@ -52,7 +52,7 @@ from .messages import (
     stamp_ns,
     steady_clock,
 )
-from .parameters import LOCKSTEP, TIMING_MODES, declare_bool, declare_float, declare_string
+from .parameters import LOCKSTEP, TIMING_MODES, declare_bool, declare_float, declare_int, declare_string
 from .qos import loop_qos, loop_subscription_qos
 from .runner import run_node
 
@@ -162,9 +162,7 @@ class HardwareBridge(Node):
     # ------------------------------------------------------------ parameters
     def declare_theta_calibration(self) -> Calibration:
         units = declare_string(self, "theta_units", "rad", "driver units of theta", THETA_UNITS)
-        cpr = declare_float(
-            self, "theta_counts_per_rev", 4096.0, 1.0, 1e9, "encoder counts per revolution", read_only=True
-        )
+        cpr = declare_int(self, "theta_counts_per_rev", 4096, 1, 10**9, "encoder counts per revolution")
         offset = declare_float(
             self,
             "theta_offset",

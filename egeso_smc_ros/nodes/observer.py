@@ -16,7 +16,8 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from ..core.observer import estimate_names
-from ..core.sampled import SampledObserver, period_ns, stamp_seconds
+from ..core.plant import default_output_joint
+from ..core.sampled import SampledObserver, elapsed_since, period_ns
 from .diagnostics import OK, WARN, Diagnostics, SampleStats, ThrottledLog
 from .messages import (
     JointReader,
@@ -25,7 +26,7 @@ from .messages import (
     published_counts,
     steady_clock,
 )
-from .parameters import LOCKSTEP, declare_float, declare_loop_parameters, declare_string, default_output_joint
+from .parameters import LOCKSTEP, declare_float, declare_loop_parameters, declare_string
 from .qos import loop_subscription_qos
 from .runner import run_node
 
@@ -84,11 +85,7 @@ class ObserverNode(Node):
                 self.pub_estimate.publish(self.msg_estimate.encode(ns, self.last_values))
             return
         start = time.perf_counter()
-        gap = (
-            None
-            if self.last_ns is None or ns - self.last_ns == self.dt_ns
-            else stamp_seconds(ns - self.last_ns)
-        )
+        gap = elapsed_since(self.last_ns, ns, self.dt_ns)
         est = self.observer.update(y, u_prev, elapsed=gap)
         if not (np.all(np.isfinite(est.x_hat)) and np.all(np.isfinite(est.d_hat))):
             self.log.warn("diverged", "observer state is non-finite: not publishing")

@@ -14,13 +14,10 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.node import Node
 
 from ..core.errors import ConfigurationError
-from ..core.plant import SLFM_STATE_NAMES
+from ..core.sampled import LOCKSTEP, REALTIME, TIMING_MODES
 from ..core.scenario import Scenario, load_scenario
 
-#: How a loop runs: ``lockstep`` (the simulator owns sim time and waits for each command) or
-#: ``realtime`` (wall-clock periods).
-TIMING_MODES = ("lockstep", "realtime")
-LOCKSTEP, REALTIME = TIMING_MODES
+__all__ = ["LOCKSTEP", "REALTIME", "TIMING_MODES"]  # the loop's timings, for the nodes
 
 
 def float_descriptor(
@@ -112,11 +109,6 @@ def declare_bool(node: Node, name: str, default: bool, description: str) -> bool
     if not isinstance(value, bool):
         raise ConfigurationError(f"parameter {name}: expected true or false, got {value!r}")
     return value
-
-
-def default_output_joint(plant_state_names: tuple[str, ...]) -> str:
-    """The joint that carries y (and r): ``servo`` (theta) for the SLFM, ``y`` otherwise."""
-    return "servo" if plant_state_names == SLFM_STATE_NAMES else "y"
 
 
 def declare_loop_parameters(node: Node) -> tuple[Scenario, str, str, float]:

@@ -22,7 +22,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
-from ..core.plant import SLFM_JOINTS, SLFM_STATE_NAMES
+from ..core.plant import SLFM_JOINTS, SLFM_STATE_NAMES, default_output_joint
 from ..core.safety import SafetyLayer, SafetyLimits
 from ..core.sampled import LockstepInputs, PeriodClock, SampledPlant, period_ns, stamp_seconds
 from .diagnostics import ERROR, OK, WARN, Diagnostics, LatencyHistogram, SampleStats, ThrottledLog
@@ -41,7 +41,6 @@ from .parameters import (
     declare_int,
     declare_loop_parameters,
     declare_string,
-    default_output_joint,
 )
 from .qos import CLOCK_PUBLISHER_QOS, loop_subscription_qos
 from .runner import run_node

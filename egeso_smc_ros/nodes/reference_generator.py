@@ -20,11 +20,12 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
 from ..core.errors import ConfigurationError
+from ..core.plant import default_output_joint
 from ..core.profiles import Profile, profile_from_dict
 from ..core.sampled import stamp_seconds
 from .diagnostics import OK, Diagnostics
 from .messages import JointStateMessage, RecordedPublisher, decode_clock, published_counts, steady_clock
-from .parameters import LOCKSTEP, declare_float, declare_loop_parameters, declare_string, default_output_joint
+from .parameters import LOCKSTEP, declare_float, declare_loop_parameters, declare_string
 from .qos import CLOCK_QOS
 from .runner import run_node
 

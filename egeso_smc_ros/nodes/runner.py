@@ -157,43 +157,18 @@ def run_nodes(
         print()
         print(doc.strip())
         return 0
-    # rcl logs its own line for a bad params file; ours below names the file once.
-    rclpy.logging.set_logger_level("rcl", rclpy.logging.LoggingSeverity.FATAL)
-    try:
-        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    except Exception as exc:  # RCLError: a malformed argument or parameter file
-        print(f"[egeso_smc_ros] cannot start: {str(exc).splitlines()[0]}", file=sys.stderr)
+    if not _init(argv):
         return _exit(2)
-    rclpy.logging.set_logger_level("rcl", rclpy.logging.LoggingSeverity.UNSET)
     context = rclpy.get_default_context()
     nodes: list[Node] = []
-    finishing: list[Node] = []
     stop = StopRequest(TEARDOWN_BUDGET)
     executor: Executor | None = None
     code = 0
     try:
         for factory in factories:
             nodes.append(factory())
-        finishing = [n for n in nodes if hasattr(n, "drain")]
-        stop.budget += sum(float(getattr(n, "finish_timeout", 0.0)) for n in finishing)
         executor = loop_executor(context)
-        for node in nodes:
-            executor.add_node(node)
-        # What start-up allocated stays alive; out of the collector's sight, a full collection
-        # no longer walks it (such a pause was seen to cost a 1 kHz loop several periods).
-        gc.freeze()
-
-        def stopping() -> bool:
-            return stop() or any(getattr(n, "stop_requested", False) for n in nodes)
-
-        spin_until(executor, context, stopping)
-        stop.request()  # the budget runs from here on
-        if context.ok() and finishing:
-            for node in nodes:
-                if node not in finishing:
-                    executor.remove_node(node)
-            for node in finishing:
-                node.drain(executor)  # type: ignore[attr-defined]
+        _spin(executor, context, nodes, stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ConfigurationError, DesignError) as exc:
@@ -205,18 +180,62 @@ def run_nodes(
     finally:
         stop.exit_code = code
         stop.request()
-        for node in nodes:
-            close = getattr(node, "close", None)
-            if close is not None:
-                close()  # before teardown: the recorder's bag is complete whatever follows
-        if code == 0 and context.ok():
-            wait_for_acks(nodes)
-        if executor is not None:
-            executor.shutdown(timeout_sec=0.5)
-        for node in nodes:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        _teardown(executor, context, nodes, acknowledge=code == 0)
     return _exit(code)
+
+
+def _init(argv: list[str]) -> bool:
+    """rclpy.init without its signal handlers (ours are :class:`StopRequest`); False after one
+    line naming what rcl refused (a malformed argument or parameter file)."""
+    # rcl logs its own line for a bad params file; ours names the file once.
+    rclpy.logging.set_logger_level("rcl", rclpy.logging.LoggingSeverity.FATAL)
+    try:
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # RCLError
+        print(f"[egeso_smc_ros] cannot start: {str(exc).splitlines()[0]}", file=sys.stderr)
+        return False
+    rclpy.logging.set_logger_level("rcl", rclpy.logging.LoggingSeverity.UNSET)
+    return True
+
+
+def _spin(executor: Executor, context: Any, nodes: list[Node], stop: StopRequest) -> None:
+    """Spin every node until a stop is asked, then let the recorder (``drain``) take what its
+    subscriptions still hold, the other nodes no longer spinning."""
+    draining = [n for n in nodes if hasattr(n, "drain")]
+    stop.budget += sum(float(getattr(n, "finish_timeout", 0.0)) for n in draining)
+    for node in nodes:
+        executor.add_node(node)
+    # What start-up allocated stays alive; out of the collector's sight, a full collection no
+    # longer walks it (such a pause was seen to cost a 1 kHz loop several periods).
+    gc.freeze()
+
+    def stopping() -> bool:
+        return stop() or any(getattr(n, "stop_requested", False) for n in nodes)
+
+    spin_until(executor, context, stopping)
+    stop.request()  # the budget runs from here on
+    if context.ok() and draining:
+        for node in nodes:
+            if node not in draining:
+                executor.remove_node(node)
+        for node in draining:
+            node.drain(executor)  # type: ignore[attr-defined]
+
+
+def _teardown(executor: Executor | None, context: Any, nodes: list[Node], acknowledge: bool) -> None:
+    """Close (the recorder's bag first), give reliable publishers their acknowledgements,
+    destroy the nodes, shut rclpy down: the order rclpy expects."""
+    for node in nodes:
+        close = getattr(node, "close", None)
+        if close is not None:
+            close()  # before teardown: the recorder's bag is complete whatever follows
+    if acknowledge and context.ok():
+        wait_for_acks(nodes)
+    if executor is not None:
+        executor.shutdown(timeout_sec=0.5)
+    for node in nodes:
+        node.destroy_node()
+    rclpy.try_shutdown()
 
 
 def run_node(factory: NodeFactory, args: list[str] | None = None) -> int:

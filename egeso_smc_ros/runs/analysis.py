@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from ..core.errors import ConfigurationError
-from ..core.sampled import stamp_seconds
+from ..core.sampled import LOCKSTEP, REALTIME, stamp_seconds
 from ..core.scenario import Scenario, load_scenario
 from .bag import BagContents, read_bag
 from .loop_run import IncompleteRecord, LoopRecord, LoopRun, assemble, hold_latest
@@ -89,7 +89,7 @@ def analyze_bag(path: Path | str, scenario: str | None = None) -> BagRun:
         raise AnalysisError(f"bag {contents.path}: which scenario? none recorded; give --scenario")
     sc = resolve_scenario(name, contents.path)
     controller = identity.get("controller", "")
-    timing = identity.get("timing") or ("lockstep" if contents.messages("/clock") else "realtime")
+    timing = identity.get("timing") or (LOCKSTEP if contents.messages("/clock") else REALTIME)
     notes = list(contents.notes)
     if truth:
         run = _run_from_truth(contents, sc, timing, notes)
@@ -184,14 +184,14 @@ def _run_from_truth(contents: BagContents, sc: Scenario, timing: str, notes: lis
     record = _record(contents, sc)
     if not record.setpoint:
         raise AnalysisError(f"bag {contents.path}: no setpoint messages")
-    if timing == "lockstep" and not record.command:
+    if timing == LOCKSTEP and not record.command:
         raise AnalysisError(f"bag {contents.path}: no command messages (needed in lockstep)")
     try:
         run = assemble(record, sc, {}, timing, partial=True)
     except IncompleteRecord as exc:
         raise AnalysisError(f"bag {contents.path}: {exc}") from None
     recorded = len(record.truth)
-    if timing == "lockstep" and len(run.t) < recorded:
+    if timing == LOCKSTEP and len(run.t) < recorded:
         notes.append(
             f"analysed the first {len(run.t)} of {recorded} samples (the rest lack set point or command)"
         )

@@ -32,11 +32,12 @@ import numpy as np
 import yaml
 
 from ..core.errors import ConfigurationError
+from ..core.sampled import LOCKSTEP, TIMING_MODES
 from ..core.scenario import Scenario, load_scenario
 from .loop_run import LoopRecord, LoopRun, assemble, loop_figures
 
 NODES = ("plant_simulator", "observer", "controller", "reference_generator")
-TIMINGS = ("lockstep", "realtime")
+TIMINGS = TIMING_MODES
 LAYOUTS = ("single", "composed", "separate")
 
 
@@ -161,7 +162,7 @@ def _monitor(record: LoopRecord, timing: str, context: object, samples: bool) ->
 def run_closed_loop(
     scenario_name: str,
     controller: str,
-    timing: str = "lockstep",
+    timing: str = LOCKSTEP,
     duration: float | None = None,
     timeout: float | None = None,
     log_dir: Path | None = None,

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core.metrics import overshoot, performance_indices, settling_time
-from ..core.sampled import stamp_seconds
+from ..core.sampled import LOCKSTEP, stamp_seconds
 from ..core.scenario import Scenario
 
 
@@ -69,7 +69,7 @@ class LoopRecord:
         if len(self.truth) < steps + 1:
             return False
         last = max(self.truth)
-        return timing != "lockstep" or (last in self.command and len(self.setpoint) >= steps + 1)
+        return timing != LOCKSTEP or (last in self.command and len(self.setpoint) >= steps + 1)
 
 
 @dataclass
@@ -128,12 +128,12 @@ def assemble(
     stamps = sorted(record.truth)
     if len(stamps) < 2:
         raise IncompleteRecord(f"fewer than two samples recorded ({len(stamps)})")
-    if timing == "lockstep" and not partial and not record.complete(timing):
+    if timing == LOCKSTEP and not partial and not record.complete(timing):
         raise IncompleteRecord(
             f"incomplete recording ({len(stamps)} samples, {len(record.setpoint)} set points, "
             f"{len(record.command)} commands for {record.plant_status.get('steps')} steps)"
         )
-    if timing == "lockstep" and partial:
+    if timing == LOCKSTEP and partial:
         # Keep the prefix with every set point; the last sample also needs its command.
         known = [s in record.setpoint for s in stamps]
         stamps = stamps[: known.index(False)] if False in known else stamps
@@ -145,7 +145,7 @@ def assemble(
     truth = np.array([record.truth[s] for s in stamps])
     x = truth[:, :n]
     applied = truth[1:, n + 2]  # u_prev of sample k+1 = u applied over [t_k, t_k+1)
-    if timing == "lockstep":
+    if timing == LOCKSTEP:
         # Checked above: the last command and every set point are here.
         u = np.append(applied, record.command[stamps[-1]])
         r = np.array([record.setpoint.get(s, np.nan) for s in stamps])
