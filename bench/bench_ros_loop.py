@@ -30,11 +30,13 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 from domain_coordinator import domain_id
 
 from egeso_smc_ros.core.metrics import performance_indices
@@ -123,7 +125,12 @@ def lockstep_row(args: argparse.Namespace, layout: str, bag: Path | None, floor:
 
 
 def realtime_row(
-    args: argparse.Namespace, layout: str, bag: Path | None, core_iae: float
+    args: argparse.Namespace,
+    layout: str,
+    bag: Path | None,
+    core_iae: float,
+    label: str | None = None,
+    overrides: dict[str, int] | None = None,
 ) -> dict[str, float]:
     run = run_closed_loop(
         args.scenario,
@@ -133,17 +140,25 @@ def realtime_row(
         bag=bag,
         layout=layout,
         watch_samples=False,
+        loop_overrides=overrides,
     )
     loop = run.loop
     # The IAE needs the samples: from the bag where there is one.
     iae = performance_indices(run.t, run.y - run.r, run.u)["IAE"] if bag else float("nan")
     missed = 100.0 * loop["missed"] / max(loop["steps"], 1.0)
-    row = {"missed_percent": missed, "p99_s": loop["latency_p99_s"], "iae_ratio": iae / core_iae}
-    label = f"{layout}{' + recorder' if bag else ''}"
+    peak_alpha = float(np.max(np.abs(run.x[:, 1]))) if bag and run.x.shape[1] > 1 else float("nan")
+    row = {
+        "missed_percent": missed,
+        "p99_s": loop["latency_p99_s"],
+        "iae_ratio": iae / core_iae,
+        "peak_alpha": peak_alpha,
+    }
+    label = label or f"{layout}{' + recorder' if bag else ''}"
     print(
         f"  {label:<22} {loop['steps']:>6.0f} periods, missed {loop['missed']:4.0f} = {missed:5.2f} %, "
         f"latency p50 {loop['latency_p50_s'] * 1e3:5.3f} p99 {loop['latency_p99_s'] * 1e3:5.3f} "
-        f"max {loop['latency_max_s'] * 1e3:6.3f} ms, IAE {iae:.5f} = {row['iae_ratio']:.4f} x core"
+        f"max {loop['latency_max_s'] * 1e3:6.3f} ms, IAE {iae:.5f} = {row['iae_ratio']:.4f} x core,"
+        f" peak |alpha| {peak_alpha:.4f} rad"
         f"   cpu: {_cpu(loop)}",
         flush=True,
     )
@@ -166,6 +181,46 @@ def _verdict(ok: bool) -> str:
     return "met" if ok else "NOT met"
 
 
+def burners(n: int, seconds: float) -> list[subprocess.Popen[bytes]]:
+    """``n`` processes that burn a CPU each, ending by themselves after ``seconds``."""
+    code = f"import time\nend = time.monotonic() + {seconds}\nwhile time.monotonic() < end: pass\n"
+    return [subprocess.Popen([sys.executable, "-c", code]) for _ in range(n)]
+
+
+def stress_rows(args: argparse.Namespace, tmp: Path, core: object, core_iae: float) -> int:
+    """Real time at 1 kHz, single + recorder: no stress and ``args.stress`` burners, each with
+    normal scheduling (thread_priority 0) and the default real-time scheduling."""
+    core_alpha = float(np.max(np.abs(core.x[:, 1])))  # type: ignore[attr-defined]
+    print(
+        f"\nreal time at 1 kHz, {args.realtime_duration:g} s, single + recorder"
+        f" (core: peak |alpha| {core_alpha:.4f} rad)"
+    )
+    rows = {}
+    for stress in (0, args.stress):
+        for realtime in (False, True):
+            label = f"{stress} burners, {'SCHED_FIFO 50' if realtime else 'normal'}"
+            procs = burners(stress, args.realtime_duration + 40.0)
+            try:
+                overrides = None if realtime else {"thread_priority": 0}
+                bag = tmp / f"stress_{stress}_{int(realtime)}"
+                rows[stress, realtime] = realtime_row(args, "single", bag, core_iae, label, overrides)
+            finally:
+                for p in procs:
+                    p.kill()
+                    p.wait()
+    row = rows[args.stress, True]
+    missed, p99 = row["missed_percent"], row["p99_s"] * 1e3
+    iae_dev, alpha_dev = abs(row["iae_ratio"] - 1.0), abs(row["peak_alpha"] / core_alpha - 1.0)
+    print(f"\ntargets ({args.stress} burners, real-time scheduling)")
+    print(f"  missed < 0.5 %: {missed:.3f} % ({_verdict(missed < 0.5)})")
+    print(f"  latency p99 < 2 ms: {p99:.3f} ms ({_verdict(p99 < 2.0)})")
+    print(f"  IAE within 5 % of the core's: {100 * iae_dev:.2f} % ({_verdict(iae_dev <= 0.05)})")
+    print(
+        f"  peak |alpha| within 10 % of the core's: {100 * alpha_dev:.2f} % ({_verdict(alpha_dev <= 0.10)})"
+    )
+    return 0
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--scenario", default="slfm")
@@ -175,6 +230,14 @@ def main() -> int:
     parser.add_argument("--layouts", default=",".join(LAYOUTS), help="comma-separated process layouts")
     parser.add_argument("--no-recorder-rows", action="store_true", help="only the rows without a recorder")
     parser.add_argument("--quick", action="store_true", help="3 s lockstep, 10 s real time")
+    parser.add_argument(
+        "--stress",
+        type=int,
+        default=0,
+        metavar="N",
+        help="instead of the layout rows: real time (single + recorder) without and with N CPU "
+        "burners, each with normal and with real-time scheduling",
+    )
     args = parser.parse_args()
     if args.quick:
         args.lockstep_duration, args.realtime_duration = 3.0, 10.0
@@ -203,6 +266,8 @@ def main() -> int:
             print(f"  {label:<45} {value * 1e6:7.1f} us = {value / floor:4.2f} x floor")
         print(f"  core sampled-data loop alone (no ROS): {core_per_sample * 1e6:.1f} us a sample")
 
+        if args.stress:
+            return stress_rows(args, Path(tmp), core, core_iae)
         recorder_options = [False] if args.no_recorder_rows else [False, True]
         print(f"\nlockstep, {args.lockstep_duration:g} s of sim time")
         lock: dict[tuple[str, bool], dict[str, float]] = {}

@@ -42,6 +42,7 @@ from .parameters import (
     float_descriptor,
 )
 from .qos import loop_subscription_qos
+from .realtime import declare_realtime_parameters
 from .runner import run_node
 
 #: Tuning gains that may be changed at run time, with their ranges.
@@ -55,6 +56,7 @@ class ControllerNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(kwargs.pop("node_name", "controller"), **kwargs)
         self.scenario, self.key, self.timing, self.dt = declare_loop_parameters(self)
+        self.realtime = declare_realtime_parameters(self, self.timing)  # applied by the runner
         self.spec = self.scenario.controller_spec(self.key)
         plant = self.scenario.plant
         self.output_joint = declare_string(

@@ -54,6 +54,7 @@ from .messages import (
 )
 from .parameters import LOCKSTEP, TIMING_MODES, declare_bool, declare_float, declare_int, declare_string
 from .qos import loop_qos, loop_subscription_qos
+from .realtime import declare_realtime_parameters
 from .runner import run_node
 
 #: Where measurement's effort (the voltage applied over the last period) comes from.
@@ -85,6 +86,7 @@ class HardwareBridge(Node):
         self.timing = declare_string(
             self, "timing", "realtime", "realtime (hardware) or lockstep", TIMING_MODES
         )
+        self.realtime = declare_realtime_parameters(self, self.timing)  # applied by the runner
         rate = declare_float(self, "rate_hz", 1000.0, 1.0, 20000.0, "forwarding rate [Hz]", read_only=True)
         self.dt = 1.0 / rate
         self.output_joint = declare_string(

@@ -28,6 +28,7 @@ from .messages import (
 )
 from .parameters import LOCKSTEP, declare_float, declare_loop_parameters, declare_string
 from .qos import loop_subscription_qos
+from .realtime import declare_realtime_parameters
 from .runner import run_node
 
 
@@ -37,6 +38,7 @@ class ObserverNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(kwargs.pop("node_name", "observer"), **kwargs)
         self.scenario, self.key, self.timing, self.dt = declare_loop_parameters(self)
+        self.realtime = declare_realtime_parameters(self, self.timing)  # applied by the runner
         loop = self.scenario.build_loop(self.key)
         plant = self.scenario.plant
         self.output_joint = declare_string(

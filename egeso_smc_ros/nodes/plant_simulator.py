@@ -43,6 +43,7 @@ from .parameters import (
     declare_string,
 )
 from .qos import CLOCK_PUBLISHER_QOS, loop_subscription_qos
+from .realtime import declare_realtime_parameters
 from .runner import run_node
 
 
@@ -52,6 +53,7 @@ class PlantSimulator(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(kwargs.pop("node_name", "plant_simulator"), **kwargs)
         self.scenario, _, self.timing, self.dt = declare_loop_parameters(self)
+        self.realtime = declare_realtime_parameters(self, self.timing)  # applied by the runner
         plant = self.scenario.plant
         self.saturation = self.scenario.saturation
         self.dt_ns = period_ns(self.dt)

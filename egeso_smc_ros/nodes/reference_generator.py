@@ -27,6 +27,7 @@ from .diagnostics import OK, Diagnostics
 from .messages import JointStateMessage, RecordedPublisher, decode_clock, published_counts, steady_clock
 from .parameters import LOCKSTEP, declare_float, declare_loop_parameters, declare_string
 from .qos import CLOCK_QOS
+from .realtime import declare_realtime_parameters
 from .runner import run_node
 
 
@@ -47,6 +48,7 @@ class ReferenceGenerator(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(kwargs.pop("node_name", "reference_generator"), **kwargs)
         self.scenario, _, self.timing, self.dt = declare_loop_parameters(self)
+        self.realtime = declare_realtime_parameters(self, self.timing)  # applied by the runner
         default_joint = default_output_joint(self.scenario.plant.state_names)
         self.output_joint = declare_string(self, "output_joint", default_joint, "joint name of y and r")
         self.setpoint = profile_parameter(

@@ -39,6 +39,7 @@ from rclpy.qos import ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 from ..core.errors import ConfigurationError, DesignError
+from .realtime import RealtimeSettings, apply_to_this_thread, current_scheduling
 
 #: Longest wait of one ``spin_once``: bounds how long a stop request can go unnoticed.
 WAKE_PERIOD = 0.1
@@ -208,6 +209,7 @@ def _spin(executor: Executor, context: Any, nodes: list[Node], stop: StopRequest
     # What start-up allocated stays alive; out of the collector's sight, a full collection no
     # longer walks it (such a pause was seen to cost a 1 kHz loop several periods).
     gc.freeze()
+    _schedule(nodes)
 
     def stopping() -> bool:
         return stop() or any(getattr(n, "stop_requested", False) for n in nodes)
@@ -220,6 +222,20 @@ def _spin(executor: Executor, context: Any, nodes: list[Node], stop: StopRequest
                 executor.remove_node(node)
         for node in draining:
             node.drain(executor)  # type: ignore[attr-defined]
+
+
+def _schedule(nodes: list[Node]) -> None:
+    """Real-time scheduling of this (the spinning) thread, as the nodes ask (nodes/realtime.py)."""
+    asked = [n.realtime for n in nodes if isinstance(getattr(n, "realtime", None), RealtimeSettings)]
+    settings = RealtimeSettings.combine(asked)
+    if not nodes or settings == RealtimeSettings():
+        return
+    logger = nodes[0].get_logger()
+    for warning in apply_to_this_thread(settings):
+        logger.warning(warning)
+    cpus = f", CPUs {list(settings.cpu_affinity)}" if settings.cpu_affinity else ""
+    locked = ", memory locked" if settings.lock_memory else ""
+    logger.info(f"loop thread: {current_scheduling()}{cpus}{locked}")
 
 
 def _teardown(executor: Executor | None, context: Any, nodes: list[Node], acknowledge: bool) -> None:

@@ -64,14 +64,23 @@ def default_bag_name(scenario: str, controller: str) -> str:
 
 
 def run_parameters(
-    scenario: str, controller: str, timing: str, duration: float, bag: Path | None, monitor: bool
+    scenario: str,
+    controller: str,
+    timing: str,
+    duration: float,
+    bag: Path | None,
+    monitor: bool,
+    loop_overrides: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The parameters of this run as a ROS parameter file, by node name so that they win over
-    the scenario's file ("/**/<node>" matches the node in any namespace)."""
+    the scenario's file ("/**/<node>" matches the node in any namespace). ``loop_overrides``
+    go to the four loop nodes (e.g. ``{"thread_priority": 0}``)."""
     shared = {"scenario": scenario, "controller": controller, "timing": timing}
     params: dict[str, Any] = {
         f"/**/{node}": {"ros__parameters": dict(shared)} for node in (*NODES, "recorder")
     }
+    for node in NODES:
+        params[f"/**/{node}"]["ros__parameters"].update(loop_overrides or {})
     # The simulator waits for the ground_truth subscribers: the monitor's and the recorder's.
     params["/**/plant_simulator"]["ros__parameters"].update(
         duration=float(duration), required_recorders=int(monitor) + int(bag is not None)
@@ -89,10 +98,12 @@ def _overlay(
     duration: float,
     bag: Path | None,
     monitor: bool = True,
+    loop_overrides: dict[str, Any] | None = None,
 ) -> Path:
     """:func:`run_parameters` written to ``folder/run.yaml``."""
     path = folder / "run.yaml"
-    path.write_text(yaml.safe_dump(run_parameters(scenario, controller, timing, duration, bag, monitor)))
+    params = run_parameters(scenario, controller, timing, duration, bag, monitor, loop_overrides)
+    path.write_text(yaml.safe_dump(params))
     return path
 
 
@@ -169,6 +180,7 @@ def run_closed_loop(
     bag: Path | None = None,
     layout: str = "single",
     watch_samples: bool = True,
+    loop_overrides: dict[str, Any] | None = None,
 ) -> LoopRun:
     """Run the loop in the processes of ``layout`` and return the run.
 
@@ -177,6 +189,8 @@ def run_closed_loop(
     is read back from the bag. Without, the bringup's monitor subscribes to the samples itself,
     unless ``watch_samples`` is false: then nothing but the loop itself takes the samples, and
     the run returned holds the loop figures only (``loop``, ``exit_codes``; no samples).
+    ``loop_overrides``: parameters for the four loop nodes (e.g. ``{"thread_priority": 0}`` for
+    normal scheduling in real time).
 
     Raises
     ------
@@ -207,7 +221,7 @@ def run_closed_loop(
         logs.mkdir(parents=True, exist_ok=True)
         source = scenario.source  # resolved once, by load_scenario
         watch = bag is None and watch_samples
-        overlay = _overlay(folder, source, controller, timing, duration, bag, monitor=watch)
+        overlay = _overlay(folder, source, controller, timing, duration, bag, watch, loop_overrides)
         base = ros_parameter_file(scenario)
         files = [str(base)] if base else []
         context = rclpy.Context()
