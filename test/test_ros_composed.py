@@ -16,6 +16,9 @@ import pytest
 from ros_harness import LOOP_NODES, SLFM_PARAMS, STOP_WITHIN, Processes, probe_node
 from test_ros_loop import TOL, core_sampled
 
+from egeso_smc_ros.core.scenario import load_scenario
+from egeso_smc_ros.core.sensor import Sensor
+from egeso_smc_ros.core.simulation import simulate
 from egeso_smc_ros.runs import closed_loop
 from egeso_smc_ros.runs.bag import read_bag
 
@@ -133,3 +136,29 @@ def test_unknown_node_exits_2_with_one_line(tmp_path: Path) -> None:
         code, _ = procs.wait("composed", 30.0)
     lines = procs.lines("composed")
     assert code == 2 and len(lines) == 1 and "no_such_node" in lines[0], procs.log("composed")
+
+
+@pytest.mark.parametrize(
+    "sensor",
+    [Sensor(counts_per_rev=4096), Sensor(counts_per_rev=4096, delay_samples=2)],
+    ids=["encoder", "encoder+delay"],
+)
+def test_lockstep_with_the_real_sensor_equals_the_core(
+    ros_domain: int, tmp_path: Path, sensor: Sensor
+) -> None:
+    """The simulator's encoder quantization and transport delay are the core's Sensor: the
+    lockstep run equals the core's sampled loop with the same sensor, sample by sample (and
+    differs from the exact-sensor run, so the setting took effect)."""
+    sc = load_scenario("slfm")
+    duration = 1.0
+    ref = simulate(sc.build_loop("proposed"), duration, sc.step, mode="sampled", sensor=sensor)
+    exact = core_sampled("slfm", "proposed", duration)
+    overrides = {
+        "encoder_counts_per_rev": sensor.counts_per_rev,
+        "measurement_delay_samples": sensor.delay_samples,
+    }
+    run = closed_loop.run_closed_loop("slfm", "proposed", "lockstep", duration, loop_overrides=overrides)
+    np.testing.assert_array_equal(run.t, ref.t)
+    np.testing.assert_allclose(run.x, ref.x, rtol=0, atol=TOL)
+    np.testing.assert_allclose(run.u, ref.u, rtol=0, atol=TOL)
+    assert np.max(np.abs(run.u - exact.u)) > 1e-6

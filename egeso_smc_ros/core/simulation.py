@@ -26,6 +26,7 @@ from .plant import LinearPlant
 from .profiles import Constant, Profile
 from .result import SimulationResult
 from .sampled import SampledController, SampledObserver, SampledPlant, sample_time
+from .sensor import Sensor
 
 SIMULATION_MODES = ("continuous", "sampled")
 #: Engines of the continuous mode: ``auto`` (affine when applicable, else generic), ``affine``
@@ -163,6 +164,7 @@ def simulate(
     mode: str = "continuous",
     plant_substeps: int = 1,
     engine: str = "auto",
+    sensor: Sensor | None = None,
 ) -> SimulationResult:
     """Simulate ``loop`` over [0, ``horizon``] with step (or sample period) ``dt``.
 
@@ -181,6 +183,9 @@ def simulate(
         ``ConfigurationError`` when the loop is not of that form; ``auto`` picks ``affine``
         when applicable, else ``generic``.
         Ignored (``affine`` refused) in ``sampled`` mode.
+    sensor
+        ``sampled`` mode: the sensor between plant and observer (:class:`~.sensor.Sensor`:
+        quantization, delay); the observer sees its measurement, the result keeps the true y.
 
     Returns
     -------
@@ -200,6 +205,8 @@ def simulate(
         raise ConfigurationError(f"engine: unknown {engine!r} (known: {', '.join(SIMULATION_ENGINES)})")
     if engine == "affine" and mode != "continuous":
         raise ConfigurationError(f"engine: 'affine' applies to continuous mode only, not {mode!r}")
+    if sensor is not None and mode == "continuous":
+        raise ConfigurationError("sensor: applies to sampled mode only (a sensor samples)")
     steps = round(horizon / dt)
     plant, observer, controller = loop.plant, loop.observer, loop.controller
     n, nz = plant.n, observer.n
@@ -246,7 +253,7 @@ def simulate(
                 diverged_at = t
                 break
             y = sampled_plant.output()
-            est = sampled_observer.update(y, u)
+            est = sampled_observer.update(sensor.measure(y) if sensor is not None else y, u)
             r, w = loop.setpoint(t), loop.disturbance(t)
             out = sampled_controller.update(t, est, r)
             assert sampled_observer.z is not None

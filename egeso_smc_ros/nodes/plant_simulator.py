@@ -25,6 +25,7 @@ from sensor_msgs.msg import JointState
 from ..core.plant import SLFM_JOINTS, SLFM_STATE_NAMES, default_output_joint
 from ..core.safety import SafetyLayer, SafetyLimits
 from ..core.sampled import LockstepInputs, PeriodClock, SampledPlant, period_ns, stamp_seconds
+from ..core.sensor import Sensor
 from .diagnostics import ERROR, OK, WARN, Diagnostics, LatencyHistogram, SampleStats, ThrottledLog
 from .messages import (
     JointReader,
@@ -106,6 +107,31 @@ class PlantSimulator(Node):
             "stop the process once the run of `duration` is complete (what a launch with a duration expects)",
         )
         self.is_slfm = plant.state_names == SLFM_STATE_NAMES
+        self.sensor = Sensor(
+            counts_per_rev=declare_int(
+                self,
+                "encoder_counts_per_rev",
+                0,
+                0,
+                10**9,
+                "quantize y like an encoder of this many counts (0 = exact)",
+            ),
+            alpha_noise_std=declare_float(
+                self,
+                "alpha_noise_std",
+                0.0,
+                0.0,
+                10.0,
+                "std of the noise on alpha in joint_states [rad]",
+                True,
+            ),
+            delay_samples=declare_int(
+                self, "measurement_delay_samples", 0, 0, 1000, "y in the measurement is this many samples old"
+            ),
+            seed=declare_int(self, "noise_seed", 0, 0, 2**31 - 1, "seed of the measurement noise"),
+        )
+        self.measured_ns: int | None = None  # the sample the sensors last read (a re-send reuses it)
+        self.measured = (0.0, 0.0, 0.0)  # y, theta, alpha as the sensors read them
         self.sim = SampledPlant(plant, self.scenario.x0, substeps)
         qos = loop_subscription_qos(self.timing == LOCKSTEP)
         self.pub_measurement = RecordedPublisher(self, JointState, "measurement")
@@ -177,13 +203,19 @@ class PlantSimulator(Node):
         self.sample_ns = ns
         self.inputs.expect(ns)
         x = self.sim.x.tolist()
+        if ns != self.measured_ns:  # the sensors read each sample once
+            self.measured_ns = ns
+            theta = self.sensor.quantize(x[0]) if self.is_slfm else 0.0
+            alpha = self.sensor.alpha(x[1]) if self.is_slfm else 0.0
+            self.measured = (self.sensor.measure(self.sim.output()), theta, alpha)
+        y_measured, theta, alpha = self.measured
         self.sample_wall = time.perf_counter()
         if self.timing != LOCKSTEP:
             self.published_wall[ns] = self.sample_wall
             if len(self.published_wall) > 64:
                 del self.published_wall[next(iter(self.published_wall))]
         u = self.u_applied
-        self.pub_measurement.publish(self.msg_measurement.encode(ns, (self.sim.output(),), effort=(u,)))
+        self.pub_measurement.publish(self.msg_measurement.encode(ns, (y_measured,), effort=(u,)))
         if self.pub_clock is not None:
             self.pub_clock.publish(encode_clock(ns))
         if self.pub_truth.get_subscription_count():
@@ -191,7 +223,8 @@ class PlantSimulator(Node):
             self.pub_truth.publish(self.msg_truth.encode(ns, truth))
         if self.pub_joint_states.get_subscription_count():
             if self.is_slfm:
-                self.pub_joint_states.publish(self.msg_joint_states.encode(ns, x[:2], x[2:4]))
+                # As the encoder and the strain gauge read them (the velocities are the true ones).
+                self.pub_joint_states.publish(self.msg_joint_states.encode(ns, (theta, alpha), x[2:4]))
             else:
                 self.pub_joint_states.publish(self.msg_joint_states.encode(ns, x))
 
