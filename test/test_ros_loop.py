@@ -357,3 +357,38 @@ def test_rejected_parameter_exits_2_with_one_line(ros_domain: int, tmp_path: Pat
     """A value rclpy refuses (outside the range, wrong type): status 2, one line naming it."""
     procs = run_all_to_exit(tmp_path, ["--params-file", str(SLFM_PARAMS), "-p", override])
     exits_2_with_one_line(procs, starts="[egeso_smc_ros] parameter", culprit=override.split(":=")[0])
+
+
+# ---------------------------------------------------------------- 7. real time tracks the step
+def test_realtime_loop_tracks_the_slfm_step_like_the_core(ros_domain: int, tmp_path: Path) -> None:
+    """Real time at 1 kHz (wall timer, command held, late periods integrated; the loop thread on
+    SCHED_FIFO 50 by default), recorded: the proposed scheme settles with no overshoot, as the
+    core's sampled-data run does. Not equal sample for sample: the observer and controller step
+    over the actual gaps between samples. (Dropped once when, on normal scheduling inside the
+    full suite, peak |alpha| reached 2.2 x the core's; back with real-time scheduling.)"""
+    duration = 4.0
+    scenario = load_scenario("slfm")
+    ref = core_sampled("slfm", "proposed", duration).summary(scenario.transient_end)
+    res = closed_loop.run_closed_loop(
+        "slfm",
+        "proposed",
+        "realtime",
+        duration=duration,
+        timeout=RUN_TIMEOUT,
+        bag=tmp_path / "bag",
+        log_dir=tmp_path,
+    )
+    got = res.indices(scenario.transient_end)
+    print(
+        f"\nreal time: settling {got['settling_time_s']:.3f} s (core {ref['settling_time_s']:.3f}), "
+        f"overshoot {got['overshoot_percent']:.3f} %, peak |alpha| {got['peak_abs_x2']:.4f} rad "
+        f"(core {ref['peak_abs_x2']:.4f}), missed periods {res.loop['missed']:.0f}"
+    )
+    logs = "".join(p.read_text() for p in tmp_path.glob("*.log"))
+    assert "loop thread: SCHED_FIFO 50" in logs or "refused" in logs, logs[-2000:]
+    assert ref["overshoot_percent"] == 0.0  # the reference itself: no overshoot
+    assert got["overshoot_percent"] < 0.5
+    assert abs(got["settling_time_s"] - ref["settling_time_s"]) < 0.25
+    assert abs(res.y[-1] - res.r[-1]) < 0.02 * abs(res.r[-1])
+    assert got["peak_abs_x2"] < 1.5 * ref["peak_abs_x2"]
+    assert got["IAE"] == pytest.approx(ref["IAE"], rel=0.1)
