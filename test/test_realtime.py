@@ -8,26 +8,40 @@ import os
 import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
 
-pytest.importorskip("rclpy")
-
 from egeso_smc_ros.nodes.realtime import RealtimeSettings
 
 ROOT = Path(__file__).resolve().parents[1]
+SCHEDULING = ROOT / "egeso_smc_ros" / "nodes" / "scheduling.py"
 PROBE = (
-    "from egeso_smc_ros.nodes.realtime import RealtimeSettings, apply_to_this_thread, current_scheduling\n"
+    "from scheduling import RealtimeSettings, apply_to_this_thread, current_scheduling\n"
     "for w in apply_to_this_thread(RealtimeSettings(40, (0,), True)): print('WARN', w)\n"
     "print('NOW', current_scheduling(), sorted(__import__('os').sched_getaffinity(0)))\n"
 )
 
 
 def run_probe(prefix: list[str]) -> list[str]:
-    run = subprocess.run(
-        [*prefix, sys.executable, "-c", PROBE], capture_output=True, text=True, timeout=60, cwd=ROOT
-    )
+    """The probe in a fresh interpreter on a world-readable copy of the (standard-library only)
+    scheduling module, so that an unprivileged user can run it wherever the checkout lies."""
+    folder = Path(tempfile.mkdtemp(prefix="egeso_sched_"))
+    try:
+        shutil.copy(SCHEDULING, folder / "scheduling.py")
+        folder.chmod(0o755)
+        (folder / "scheduling.py").chmod(0o644)
+        python = getattr(sys, "_base_executable", sys.executable)
+        run = subprocess.run(
+            [*prefix, python, "-c", f"import sys; sys.path.insert(0, {str(folder)!r})\n" + PROBE],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            cwd=folder,
+        )
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
     assert run.returncode == 0, run.stderr
     return run.stdout.splitlines()
 

@@ -39,7 +39,7 @@ from rclpy.qos import ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 from ..core.errors import ConfigurationError, DesignError
-from .realtime import RealtimeSettings, apply_to_this_thread, current_scheduling
+from .scheduling import RealtimeSettings, apply_to_this_thread, current_scheduling
 
 #: Longest wait of one ``spin_once``: bounds how long a stop request can go unnoticed.
 WAKE_PERIOD = 0.1

@@ -1,0 +1,71 @@
+"""Real-time scheduling of the calling thread: SCHED_FIFO priority, CPU affinity, locked memory.
+
+The operating-system part of :mod:`.realtime`, standard library only (so that it can be checked
+as an unprivileged user without the ROS environment).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+#: What a user on Ubuntu does where the OS refuses.
+HOW_TO_ALLOW = (
+    "allow it in /etc/security/limits.conf (@realtime - rtprio 98, @realtime - memlock unlimited, "
+    "and add the user to the group) or run on a PREEMPT_RT kernel with those limits"
+)
+_MCL_CURRENT, _MCL_FUTURE = 1, 2
+
+
+@dataclass(frozen=True)
+class RealtimeSettings:
+    """What a node asks for the thread that runs it."""
+
+    priority: int = 0
+    cpu_affinity: tuple[int, ...] = ()
+    lock_memory: bool = False
+
+    @staticmethod
+    def combine(settings: Sequence[RealtimeSettings]) -> RealtimeSettings:
+        """For a process of several nodes: the highest priority, every CPU asked for, memory
+        locked if any node asks."""
+        return RealtimeSettings(
+            priority=max((s.priority for s in settings), default=0),
+            cpu_affinity=tuple(sorted({cpu for s in settings for cpu in s.cpu_affinity})),
+            lock_memory=any(s.lock_memory for s in settings),
+        )
+
+
+def apply_to_this_thread(settings: RealtimeSettings) -> list[str]:
+    """Apply ``settings`` to the calling thread (and lock the process's memory); the warnings of
+    what the OS refused, each saying what normal behaviour continues."""
+    warnings = []
+    if settings.cpu_affinity:
+        try:
+            os.sched_setaffinity(0, settings.cpu_affinity)
+        except OSError as exc:
+            warnings.append(f"CPU affinity {list(settings.cpu_affinity)} refused ({exc.strerror}): any CPU")
+    if settings.lock_memory:
+        libc = ctypes.CDLL(ctypes.util.find_library("c"), use_errno=True)
+        if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
+            reason = os.strerror(ctypes.get_errno())
+            warnings.append(f"locking memory refused ({reason}): memory may be paged; {HOW_TO_ALLOW}")
+    if settings.priority > 0:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(settings.priority))
+        except OSError as exc:
+            warnings.append(
+                f"SCHED_FIFO priority {settings.priority} refused ({exc.strerror}): normal scheduling; "
+                f"{HOW_TO_ALLOW}"
+            )
+    return warnings
+
+
+def current_scheduling() -> str:
+    """The calling thread's policy and priority, e.g. ``SCHED_FIFO 50``."""
+    policy = os.sched_getscheduler(0)
+    names = {os.SCHED_OTHER: "SCHED_OTHER", os.SCHED_FIFO: "SCHED_FIFO", os.SCHED_RR: "SCHED_RR"}
+    return f"{names.get(policy, str(policy))} {os.sched_getparam(0).sched_priority}"
