@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Set everything up (venv with the ROS 2 Jazzy wheels) and run the main job: the SLFM closed
 # loop over ROS topics on the built-in simulator (the nodes and the recorder in one process,
-# lockstep), printing the
-# paper's indices and the loop figures. Extra arguments go to the bringup, e.g. --mode realtime.
+# lockstep), printing the paper's indices and the loop figures. Extra arguments go to the
+# bringup, e.g. --mode realtime or --layout separate.
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 bash "$root/scripts/setup_venv.sh"
