@@ -72,12 +72,6 @@ ESTOP_QOS = QoSProfile(
 LEVELS = {"ok": OK, "warn": WARN, "error": ERROR}
 
 
-def joint_values(msg: JointState, names: tuple[str, ...], field: str) -> list[float]:
-    """Values of ``field`` for ``names``, non-finite values passed on (the safety layer judges
-    them); ValueError for unknown names or a length that differs from ``name``."""
-    return JointReader(names).read(msg, field, require_finite=False)
-
-
 class HardwareBridge(Node):
     """Driver JointState -> ``measurement``; ``command`` -> safety layer -> driver command."""
 
@@ -97,6 +91,12 @@ class HardwareBridge(Node):
         self.alpha_joint = declare_string(
             self, "alpha_joint", "tip", "driver joint of the tip deflection ('' = no deflection sensor)"
         )
+        # Non-finite values are passed on: the safety layer judges them.
+        self.driver_reader = JointReader(
+            (self.theta_joint, self.alpha_joint) if self.alpha_joint else (self.theta_joint,)
+        )
+        self.theta_reader = JointReader((self.theta_joint,))
+        self.command_reader = JointReader((self.input_joint,))
         self.theta_cal = self.declare_theta_calibration()
         self.alpha_cal = self.declare_alpha_calibration()
         self.limits = self.declare_limits()
@@ -251,9 +251,8 @@ class HardwareBridge(Node):
     # ------------------------------------------------------------ inputs
     def on_driver_state(self, msg: JointState) -> None:
         """Calibrate, check, publish ``measurement`` and ``joint_states``."""
-        names = (self.theta_joint, self.alpha_joint) if self.alpha_joint else (self.theta_joint,)
         try:
-            raw = joint_values(msg, names, "position")
+            raw = self.driver_reader.read(msg, "position", require_finite=False)
         except ValueError as exc:
             self.log.warn("driver_state", f"driver state: dropped ({exc})")
             return
@@ -276,7 +275,7 @@ class HardwareBridge(Node):
         if self.pub_joint_states is not None and self.pub_joint_states.get_subscription_count():
             velocity: tuple[float, ...] = ()
             try:
-                rates = joint_values(msg, names, "velocity") if msg.velocity else []
+                rates = self.driver_reader.read(msg, "velocity", require_finite=False) if msg.velocity else []
                 if rates:
                     velocity = (
                         self.theta_cal.rate(rates[0]),
@@ -292,7 +291,7 @@ class HardwareBridge(Node):
         """The voltage the driver held over the period that ended at the sample of ``msg``."""
         if self.applied_voltage == "driver_effort":
             try:
-                (effort,) = joint_values(msg, (self.theta_joint,), "effort")
+                effort = self.theta_reader.read_one(msg, "effort", require_finite=False)
             except ValueError:
                 effort = math.nan
             if math.isfinite(effort):
@@ -306,7 +305,7 @@ class HardwareBridge(Node):
 
     def on_command(self, msg: JointState) -> None:
         try:
-            (u,) = joint_values(msg, (self.input_joint,), "effort")
+            u = self.command_reader.read_one(msg, "effort", require_finite=False)
         except ValueError as exc:
             self.log.warn("command", f"command: dropped ({exc})")
             return

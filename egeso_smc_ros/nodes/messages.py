@@ -99,16 +99,7 @@ class JointStateMessage:
 
     def _tail(self, counts: tuple[int, int, int]) -> struct.Struct:
         """The layout of the three double arrays after the names, for these lengths."""
-        fmt, offset = "<", self._tail_start
-        for n in counts:
-            pad = _pad(offset, 4)
-            fmt += f"{pad}xI"
-            offset += pad + 4
-            if n:
-                pad = _pad(offset, 8)
-                fmt += f"{pad}x{n}d"
-                offset += pad + 8 * n
-        layout = self._tails[counts] = struct.Struct(fmt.replace("0x", ""))
+        layout = self._tails[counts] = struct.Struct(_arrays_format(self._tail_start + 4, counts))
         return layout
 
     def encode(
@@ -299,13 +290,6 @@ class JointReader:
     def read_one(self, msg: JointState | JointSample, field: str, require_finite: bool = True) -> float:
         """The value of the first name (the usual one-joint topic)."""
         return self.read(msg, field, require_finite)[0]
-
-
-def read_joint_state(
-    msg: JointState, names: Sequence[str], field: str, require_finite: bool = True
-) -> list[float]:
-    """Values of ``field`` for ``names`` in order (see :class:`JointReader`)."""
-    return JointReader(names).read(msg, field, require_finite)
 
 
 class RecordedPublisher:
