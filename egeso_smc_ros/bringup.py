@@ -22,16 +22,16 @@ from pathlib import Path
 from typing import Any
 
 from .core.errors import ConfigurationError, DesignError
-from .core.sampled import LOCKSTEP
+from .core.sampled import LOCKSTEP, TIMING_MODES
 from .core.scenario import load_scenario
-from .runs.closed_loop import LAYOUTS, TIMINGS, default_bag_name, run_closed_loop
+from .runs.closed_loop import LAYOUTS, default_bag_name, run_closed_loop
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="bringup", description=__doc__.split("\n\n")[0])
     parser.add_argument("--scenario", default="slfm")
     parser.add_argument("--controller", default="proposed")
-    parser.add_argument("--mode", choices=TIMINGS, default=LOCKSTEP)
+    parser.add_argument("--mode", choices=TIMING_MODES, default=LOCKSTEP)
     parser.add_argument("--duration", type=float, help="run length [s] (default: the scenario horizon)")
     parser.add_argument("--json", type=Path, help="write indices and loop figures to this file")
     parser.add_argument("--logs", type=Path, help="keep the node logs in this folder")

@@ -21,17 +21,17 @@ from datetime import datetime
 from pathlib import Path
 
 from .core.errors import ConfigurationError, DesignError
-from .core.sampled import LOCKSTEP
+from .core.sampled import LOCKSTEP, TIMING_MODES
 from .core.scenario import Scenario, load_scenario
 from .runs.analysis import BagRun, analyze_bag, comparison, describe, table_csv, table_text
-from .runs.closed_loop import TIMINGS, run_closed_loop
+from .runs.closed_loop import run_closed_loop
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="compare", description=__doc__.split("\n\n")[0])
     parser.add_argument("--scenario", default="slfm")
     parser.add_argument("--controllers", help="comma-separated keys (default: the scenario's four)")
-    parser.add_argument("--mode", choices=TIMINGS, default=LOCKSTEP)
+    parser.add_argument("--mode", choices=TIMING_MODES, default=LOCKSTEP)
     parser.add_argument("--duration", type=float, help="run length [s] (default: the scenario horizon)")
     parser.add_argument("--out", type=Path, help="folder for bags and tables")
     parser.add_argument("--baseline", help="controller key of the ratio columns (default: the first)")

@@ -37,7 +37,6 @@ from ..core.scenario import Scenario, load_scenario
 from .loop_run import LoopRecord, LoopRun, assemble, loop_figures
 
 NODES = ("plant_simulator", "observer", "controller", "reference_generator")
-TIMINGS = TIMING_MODES
 LAYOUTS = ("single", "composed", "separate")
 
 
@@ -205,8 +204,8 @@ def run_closed_loop(
 
     scenario = load_scenario(scenario_name)
     scenario.controller_spec(controller)
-    if timing not in TIMINGS:
-        raise ConfigurationError(f"mode: unknown {timing!r} (known: {', '.join(TIMINGS)})")
+    if timing not in TIMING_MODES:
+        raise ConfigurationError(f"mode: unknown {timing!r} (known: {', '.join(TIMING_MODES)})")
     groups = process_groups(layout, bag is not None)
     duration = scenario.horizon if duration is None else float(duration)
     if not duration > 0:

@@ -25,8 +25,7 @@ class LoopRecord:
     command: dict[int, float] = field(default_factory=dict)
     plant_status: dict[str, str] = field(default_factory=dict)
     finished: bool = False
-    first_wall: float | None = None  # monotonic time of the first and last sample received
-    last_wall: float | None = None
+    first_wall: float | None = None  # monotonic time the simulator was seen to start the run
     run_wall: float = float("nan")
     armed: bool = False
     cpu_percent: dict[str, float] = field(default_factory=dict)
