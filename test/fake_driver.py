@@ -43,6 +43,7 @@ from egeso_smc_ros.core.scenario import load_scenario
 from egeso_smc_ros.nodes.messages import joint_state, ns_stamp, steady_clock
 from egeso_smc_ros.nodes.parameters import LOCKSTEP, TIMING_MODES, declare_float, declare_string
 from egeso_smc_ros.nodes.qos import CLOCK_QOS, loop_qos
+from egeso_smc_ros.nodes.realtime import declare_realtime_parameters
 from egeso_smc_ros.nodes.runner import run_node
 
 FAULTS = ("none", "freeze", "nan", "spike")
@@ -53,6 +54,8 @@ class FakeDriver(Node):
     def __init__(self) -> None:
         super().__init__("fake_driver")
         self.timing = declare_string(self, "timing", "realtime", "realtime or lockstep", TIMING_MODES)
+        # As controller_manager runs a real driver's loop: SCHED_FIFO 50 in real time by default.
+        self.realtime = declare_realtime_parameters(self, self.timing)
         rate = declare_float(self, "rate_hz", 1000.0, 1.0, 20000.0, "sample rate [Hz]", read_only=True)
         self.dt = 1.0 / rate
         self.dt_ns = period_ns(self.dt)

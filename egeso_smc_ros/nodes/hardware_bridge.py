@@ -18,9 +18,15 @@ logged once and on /diagnostics with its cause; the safe output is 0 V.
 
 Timing:
 
-- ``realtime`` (hardware): a command is forwarded as it arrives; a wall timer at ``rate_hz``
-  forwards the safe voltage in every period that had none, so watchdogs and e-stop act even
-  when no command comes (0 V within the timeout plus two periods).
+- ``realtime`` (hardware): the command answering sample k goes to the driver when the driver's
+  sample k + ``actuation_delay_samples`` arrives (default 1: with the next sample), so the driver
+  applies every command the same number of periods after its sample whatever the loop's
+  latency, up to that many periods (core/actuation.py); a later command goes at once and is
+  counted late. ``actuation_delay_samples: 0`` forwards each command as it arrives: the least
+  delay, but it jitters by a period with the latency, and with a quantized theta that jitter
+  made the SLFM overshoot 8-10 % instead of 0.6 % (bench/bench_bridge_actuation.py). A wall
+  timer at ``rate_hz`` forwards the safe voltage in every period that had none, so watchdogs
+  and e-stop act even when no command comes (0 V within the timeout plus two periods).
 - ``lockstep`` (a simulated driver that owns sim time and steps once per command, such as the
   test's fake driver): exactly one voltage per new command stamp; times are the stamps; the
   watchdogs on time are off, as in the plant simulator's lockstep.
@@ -38,6 +44,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
+from ..core.actuation import ActuationDelay
 from ..core.calibration import Calibration
 from ..core.errors import ConfigurationError
 from ..core.plant import SLFM_JOINTS
@@ -118,12 +125,24 @@ class HardwareBridge(Node):
             "the voltage in measurement's effort: 'driver_effort' = the effort of theta_joint in the "
             "driver's JointState, which must be the voltage it applied [V] (exact; the forwarded "
             "voltage while the driver gives none); 'forwarded' = the last voltage forwarded when the "
-            "sample arrives (exact in lockstep; in real time one period early whenever the loop "
-            "latency is close to the period, which destabilised the SLFM loop here)",
+            "sample arrives (exact in lockstep, and in real time with actuation_delay_samples >= 1 for a "
+            "driver that applies a voltage from its next tick; with 0 one period early "
+            "whenever the loop latency is close to the period, which destabilised the SLFM loop here)",
             APPLIED_VOLTAGE,
         )
 
         lockstep = self.timing == LOCKSTEP
+        delay = declare_int(
+            self,
+            "actuation_delay_samples",
+            1,
+            0,
+            100,
+            "real time: a command goes to the driver with the driver's sample this many samples after "
+            "the one it answers (a constant actuation delay; 0 = as it arrives, jittering with the "
+            "loop's latency); lockstep forwards each command as it arrives",
+        )
+        self.actuation = ActuationDelay(0 if lockstep else delay)
         qos = loop_subscription_qos(lockstep)
         # As the simulator's recorded topics: a late or lagging recorder loses no sample.
         self.pub_measurement = RecordedPublisher(self, JointState, "measurement")
@@ -267,10 +286,18 @@ class HardwareBridge(Node):
         self.safety.on_measurement(t, theta, alpha)
         self.measurements += 1
         self.last_sample_ns = ns
+        # The voltage the driver held over the period that ended at this sample: read before the
+        # pending command goes out, which the driver applies from now on.
+        applied = self.voltage_applied(msg) if math.isfinite(theta) else 0.0
+        due = self.actuation.on_sample(ns)
+        if due is not None:
+            # The driver's deadline first: the command due with this sample, judged by the safety
+            # layer with this sample's checks already made.
+            self.safety.on_command(*due)
+            self.forward(self.safety.output(t))
         if math.isfinite(theta):
             # The observer sees what the simulator gives it: theta, and the voltage the driver held
             # over the period that ended at this sample.
-            applied = self.voltage_applied(msg)
             self.pub_measurement.publish(self.msg_measurement.fill(ns, (theta,), effort=(applied,)))
         if self.pub_joint_states is not None and self.pub_joint_states.get_subscription_count():
             velocity: tuple[float, ...] = ()
@@ -299,7 +326,8 @@ class HardwareBridge(Node):
             why = f"driver state: no finite effort of {self.theta_joint}: using the forwarded voltage"
             self.log.warn("driver_effort", why)
             return self.u_forwarded
-        # Exact in lockstep (one voltage per sample); in real time a command forwarded after the
+        # Exact in lockstep (one voltage per sample) and with a delay (forwarded only when a
+        # sample arrives, after this is read); without, a command forwarded after the
         # driver's tick but before its sample arrives here is counted one period early.
         return self.u_forwarded
 
@@ -317,6 +345,8 @@ class HardwareBridge(Node):
             t = ns / NANOSECONDS
         else:
             t = self.now()
+            if not self.actuation.on_command(stamp_ns(msg.header.stamp), t, u):
+                return  # held until its sample is due
         self.safety.on_command(t, u)
         self.forward(self.safety.output(t))
 
@@ -394,6 +424,8 @@ class HardwareBridge(Node):
             "saturation_active": status.saturated,
             "slew_limited": status.slew_limited,
             "forwarded": self.forwarded,
+            "actuation_delay_samples": self.actuation.delay,
+            "late_commands": self.actuation.late,
             "measurements": self.measurements,
             "dropped_messages": sum(self.log.counts.values()),
             **published_counts(*(p for p in (self.pub_measurement, self.pub_joint_states) if p is not None)),
