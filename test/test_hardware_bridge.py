@@ -162,36 +162,50 @@ def test_closed_loop_through_bridge_equals_core(probe: Probe, tmp_path: Path, ap
 
 
 # ---------------------------------------------------------------- real time: actuation delay
+@pytest.mark.parametrize("applied_voltage", ["driver_effort", "forwarded"])
 def test_realtime_commands_reach_the_driver_a_constant_delay_after_their_sample(
-    probe: Probe, tmp_path: Path
+    probe: Probe, tmp_path: Path, applied_voltage: str
 ) -> None:
     """The bridge (default ``actuation_delay_samples: 1``) and the fake driver in real time at
     500 Hz under a namespace of their own; the probe answers every measurement at once with a
-    voltage of its own (distinct from its neighbours'). From the driver's report of the voltage it
-    held over each period (the measurement's effort): never the command answering the sample
-    that opened the period (that would be released before its due sample), and the command
-    answering the sample before it in most periods (the rest: commands later than a period,
-    counted late by the bridge)."""
+    voltage of its own (no two alike). From the driver's own report of the voltage it held over
+    each period (its JointState's effort): never the command answering the sample that opened
+    the period (that would be released before its due sample), and the command answering the
+    sample before it in most periods (over 99 % on an idle machine, 65-95 % with two CPU burners
+    beside the normal-priority probe; the rest: commands later than a period, counted late by
+    the bridge). The bridge's measurement effort equals what the driver held about as often,
+    with either ``applied_voltage`` (``forwarded``: the bridge's own account, exact once
+    actuation is deterministic)."""
     ns = "/actuation"
     common = {"timing": "realtime", "rate_hz": RATE_HZ, "theta_units": "rad"}
     # Watchdogs are the rig's tests; here a stall while the probe's endpoints are discovered (a
     # 50 ms gap of the driver's samples was seen once) must not latch 0 V.
     bridge = {**common, "measurement_timeout": 1.0, "command_timeout": 1.0}
+    bridge["applied_voltage"] = applied_voltage
     extra = params_file(tmp_path, "actuation.yaml", {"hardware_bridge": bridge, "fake_driver": common})
     args = ["--params-file", str(extra), "-r", f"__ns:={ns}"]
     sent: dict[int, float] = {}
-    held: dict[int, float] = {}
+    reported: dict[int, float] = {}  # the bridge's measurement effort
+    held: dict[int, float] = {}  # the driver's
     node = probe.node
     pub = node.create_publisher(JointState, f"{ns}/command", loop_qos(True, depth=100))
 
     def answer(msg: JointState) -> None:
         stamp = stamp_ns(msg.header.stamp)
-        held.setdefault(stamp, msg.effort[0])
+        reported.setdefault(stamp, msg.effort[0])
         if stamp not in sent:
-            sent[stamp] = 0.01 * (1 + len(sent) % 5)  # 10-50 mV: the arm hardly moves
+            sent[stamp] = 0.01 + 1e-5 * len(sent)  # unique, 10-40 mV: the arm hardly moves
             pub.publish(joint_state(stamp, ("motor",), effort=(sent[stamp],)))
 
-    sub = node.create_subscription(JointState, f"{ns}/measurement", answer, loop_qos(True, depth=100))
+    subs = [
+        node.create_subscription(JointState, f"{ns}/measurement", answer, loop_qos(True, depth=100)),
+        node.create_subscription(
+            JointState,
+            f"{ns}/driver/joint_states",
+            lambda m: held.setdefault(stamp_ns(m.header.stamp), m.effort[0]),
+            loop_qos(True, depth=100),
+        ),
+    ]
     procs = Processes(tmp_path)
     try:
         procs.start_node("hardware_bridge", args)
@@ -203,18 +217,33 @@ def test_realtime_commands_reach_the_driver_a_constant_delay_after_their_sample(
         procs.check_alive()
     finally:
         codes = procs.stop()
-        node.destroy_subscription(sub)
+        for sub in subs:
+            node.destroy_subscription(sub)
         node.destroy_publisher(pub)
-    stamps = sorted(held)
+    stamps = sorted(s for s in held if s in reported)
     stamps = stamps[next(i for i, s in enumerate(stamps) if held[s] != 0.0) + 100 :]  # past start-up
     delays = []
     for j in range(2, len(stamps)):
         u = held[stamps[j]]  # held over the period that ended at sample j
         delays.append(next((d for d in (0, 1) if sent.get(stamps[j - 1 - d]) == u), None))
     on_delay = delays.count(1) / len(delays)
-    print(f"\nreal time through the bridge: delay 1 in {100 * on_delay:.1f} % of {len(delays)} periods")
-    assert delays.count(0) == 0, "a command reached the driver before its due sample"
-    assert on_delay > 0.8, f"constant actuation delay in only {100 * on_delay:.1f} % of the periods"
+    agree = sum(reported[s] == held[s] for s in stamps) / len(stamps)
+    print(
+        f"\nreal time through the bridge ({applied_voltage}): delay 1 in {100 * on_delay:.1f} % of"
+        f" {len(delays)} periods; measurement effort = the voltage held in {100 * agree:.1f} %"
+    )
+    early = [j + 2 for j, d in enumerate(delays) if d == 0]
+    context = (
+        [
+            [(stamps[i] - stamps[early[0]]) // 1_000_000, held[stamps[i]], sent.get(stamps[i])]
+            for i in range(max(0, early[0] - 6), min(len(stamps), early[0] + 3))
+        ]
+        if early
+        else []
+    )
+    assert not early, f"a command reached the driver before its due sample: {len(early)}, {context}"
+    assert on_delay > 0.5, f"constant actuation delay in only {100 * on_delay:.1f} % of the periods"
+    assert agree > 0.5, f"the measurement's effort was the voltage held in only {100 * agree:.1f} %"
     for name in procs.procs:
         assert "Traceback" not in procs.log(name), procs.log(name)
     assert all(c in (0, -signal.SIGINT) for c in codes.values()), codes
