@@ -188,36 +188,43 @@ def burners(n: int, seconds: float) -> list[subprocess.Popen[bytes]]:
 
 
 def stress_rows(args: argparse.Namespace, tmp: Path, core: object, core_iae: float) -> int:
-    """Real time at 1 kHz, single + recorder: no stress and ``args.stress`` burners, each with
-    normal scheduling (thread_priority 0) and the default real-time scheduling."""
+    """Real time at 1 kHz with the recorder, for each layout of ``args.layouts``: no stress and
+    ``args.stress`` burners, each with normal scheduling (thread_priority 0) and the default
+    real-time scheduling."""
     core_alpha = float(np.max(np.abs(core.x[:, 1])))  # type: ignore[attr-defined]
+    layouts = [name for name in args.layouts.split(",") if name]
     print(
-        f"\nreal time at 1 kHz, {args.realtime_duration:g} s, single + recorder"
+        f"\nreal time at 1 kHz, {args.realtime_duration:g} s, with the recorder"
         f" (core: peak |alpha| {core_alpha:.4f} rad)"
     )
     rows = {}
-    for stress in (0, args.stress):
-        for realtime in (False, True):
-            label = f"{stress} burners, {'SCHED_FIFO 50' if realtime else 'normal'}"
-            procs = burners(stress, args.realtime_duration + 40.0)
-            try:
-                overrides = None if realtime else {"thread_priority": 0}
-                bag = tmp / f"stress_{stress}_{int(realtime)}"
-                rows[stress, realtime] = realtime_row(args, "single", bag, core_iae, label, overrides)
-            finally:
-                for p in procs:
-                    p.kill()
-                    p.wait()
-    row = rows[args.stress, True]
-    missed, p99 = row["missed_percent"], row["p99_s"] * 1e3
-    iae_dev, alpha_dev = abs(row["iae_ratio"] - 1.0), abs(row["peak_alpha"] / core_alpha - 1.0)
-    print(f"\ntargets ({args.stress} burners, real-time scheduling)")
-    print(f"  missed < 0.5 %: {missed:.3f} % ({_verdict(missed < 0.5)})")
-    print(f"  latency p99 < 2 ms: {p99:.3f} ms ({_verdict(p99 < 2.0)})")
-    print(f"  IAE within 5 % of the core's: {100 * iae_dev:.2f} % ({_verdict(iae_dev <= 0.05)})")
-    print(
-        f"  peak |alpha| within 10 % of the core's: {100 * alpha_dev:.2f} % ({_verdict(alpha_dev <= 0.10)})"
-    )
+    for layout in layouts:
+        for stress in (0, args.stress):
+            for realtime in (False, True):
+                label = f"{layout}, {stress} burners, {'SCHED_FIFO 50' if realtime else 'normal'}"
+                procs = burners(stress, args.realtime_duration + 40.0)
+                try:
+                    overrides = None if realtime else {"thread_priority": 0}
+                    bag = tmp / f"stress_{layout}_{stress}_{int(realtime)}"
+                    rows[layout, stress, realtime] = realtime_row(
+                        args, layout, bag, core_iae, label, overrides
+                    )
+                finally:
+                    for p in procs:
+                        p.kill()
+                        p.wait()
+    for layout in layouts:
+        row = rows[layout, args.stress, True]
+        missed, p99 = row["missed_percent"], row["p99_s"] * 1e3
+        iae_dev, alpha_dev = abs(row["iae_ratio"] - 1.0), abs(row["peak_alpha"] / core_alpha - 1.0)
+        print(f"\ntargets ({layout}, {args.stress} burners, real-time scheduling)")
+        print(f"  missed < 0.5 %: {missed:.3f} % ({_verdict(missed < 0.5)})")
+        print(f"  latency p99 < 2 ms: {p99:.3f} ms ({_verdict(p99 < 2.0)})")
+        print(f"  IAE within 5 % of the core's: {100 * iae_dev:.2f} % ({_verdict(iae_dev <= 0.05)})")
+        print(
+            f"  peak |alpha| within 10 % of the core's: {100 * alpha_dev:.2f} %"
+            f" ({_verdict(alpha_dev <= 0.10)})"
+        )
     return 0
 
 
@@ -227,7 +234,9 @@ def main() -> int:
     parser.add_argument("--controller", default="proposed")
     parser.add_argument("--lockstep-duration", type=float, default=14.0)
     parser.add_argument("--realtime-duration", type=float, default=60.0)
-    parser.add_argument("--layouts", default=",".join(LAYOUTS), help="comma-separated process layouts")
+    parser.add_argument(
+        "--layouts", default=None, help="comma-separated process layouts (default: all; single with --stress)"
+    )
     parser.add_argument("--no-recorder-rows", action="store_true", help="only the rows without a recorder")
     parser.add_argument("--quick", action="store_true", help="3 s lockstep, 10 s real time")
     parser.add_argument(
@@ -235,12 +244,14 @@ def main() -> int:
         type=int,
         default=0,
         metavar="N",
-        help="instead of the layout rows: real time (single + recorder) without and with N CPU "
-        "burners, each with normal and with real-time scheduling",
+        help="instead of the layout rows: real time with the recorder (each of --layouts, default "
+        "single) without and with N CPU burners, each with normal and with real-time scheduling",
     )
     args = parser.parse_args()
     if args.quick:
         args.lockstep_duration, args.realtime_duration = 3.0, 10.0
+    if args.layouts is None:
+        args.layouts = "single" if args.stress else ",".join(LAYOUTS)
     layouts = [name for name in args.layouts.split(",") if name]
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     print(

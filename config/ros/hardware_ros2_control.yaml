@@ -17,7 +17,7 @@
 # The hardware interface exports a position state interface for `servo` (rad) and for `tip`
 # (the strain gauge, here in volts), an effort state interface for `servo` that is the voltage it
 # wrote to the amplifier over the last cycle [V] (applied_voltage: driver_effort below; if your
-# `effort` is a current or a torque, set applied_voltage: forwarded, exact only in lockstep),
+# `effort` is a current or a torque, set applied_voltage: forwarded, exact with actuation_delay_samples >= 1),
 # and must hold 0 V on its own when commands stop: a
 # forward_command_controller keeps the last command, and a bridge that dies cannot send 0 V.
 /**:
@@ -33,6 +33,7 @@
     theta_joint: servo
     alpha_joint: tip
     applied_voltage: driver_effort  # servo's effort = the voltage applied [V] (see above)
+    actuation_delay_samples: 1    # a command goes out with the driver's next sample: a constant delay
     theta_units: rad              # the hardware interface already converts counts
     theta_sign: 1.0
     theta_offset: 0.0
