@@ -9,6 +9,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import pytest
@@ -73,3 +74,57 @@ def test_refusal_is_one_clear_warning_each_and_normal_scheduling() -> None:
         for w in warnings
     ), lines
     assert lines[-1].startswith("NOW SCHED_OTHER 0"), lines
+
+
+def thread_policies(pid: int) -> dict[str, list[str]]:
+    """Thread name -> the scheduling of each of its threads, e.g. ``SCHED_FIFO 50``, as the OS
+    reports them for process ``pid``."""
+    names = {os.SCHED_OTHER: "SCHED_OTHER", os.SCHED_FIFO: "SCHED_FIFO", os.SCHED_RR: "SCHED_RR"}
+    out: dict[str, list[str]] = {}
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        try:
+            comm = Path(f"/proc/{pid}/task/{tid}/comm").read_text().strip()
+            policy = os.sched_getscheduler(int(tid))
+            priority = os.sched_getparam(int(tid)).sched_priority
+        except OSError:  # the thread ended meanwhile
+            continue
+        out.setdefault(comm, []).append(f"{names.get(policy, policy)} {priority}")
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.ros
+@pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO needs root or an rtprio limit here")
+@pytest.mark.parametrize("priority", [50, 0])
+def test_the_executor_timer_thread_gets_the_loop_priority(
+    ros_domain: int, tmp_path: Path, priority: int
+) -> None:
+    """A real-time node (the reference generator, which ticks on its own timer): the spinning
+    (main) thread and the EventsExecutor's timer thread run at ``thread_priority``; DDS's threads
+    keep normal scheduling; with priority 0 nothing is SCHED_FIFO."""
+    from ros_harness import Processes
+
+    procs = Processes(tmp_path)
+    proc = procs.start_node(
+        "reference_generator",
+        ["-p", "scenario:=slfm", "-p", "timing:=realtime", "-p", f"thread_priority:={priority}"],
+    )
+    try:
+        deadline = time.monotonic() + 60.0
+        while "loop thread" not in procs.log("reference_generator") and time.monotonic() < deadline:
+            procs.check_alive()
+            time.sleep(0.1)
+        time.sleep(0.5)
+        policies = thread_policies(proc.pid)
+        logs = procs.log("reference_generator")
+    finally:
+        procs.stop()
+    fifo = {name: [p for p in ps if p.startswith("SCHED_FIFO")] for name, ps in policies.items()}
+    dds_fifo = [name for name, ps in fifo.items() if name.startswith("dds.") and ps]
+    assert not dds_fifo, f"DDS threads on SCHED_FIFO: {dds_fifo}"
+    if priority:
+        assert "executor timer thread: SCHED_FIFO 50" in logs, logs
+        assert sum(len(ps) for ps in fifo.values()) >= 2, policies  # the main thread and the timer's
+        assert all(p == "SCHED_FIFO 50" for ps in fifo.values() for p in ps), policies
+    else:
+        assert not any(fifo.values()), policies

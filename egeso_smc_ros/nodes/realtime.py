@@ -9,10 +9,12 @@ CPUs, memory locked if any asks) to the thread that spins them, just before it s
 OS refuses (no CAP_SYS_NICE or rtprio limit, a memlock limit), the node says so in one warning
 and runs with normal scheduling.
 
-Only the spinning thread gets the priority: DDS's own threads keep normal scheduling, so the
-loop preempts them but never the other way round. Measured here (bench/bench_ros_loop.py
-``--stress 2``): with two CPU burners on the two cores, the 1 kHz loop missed 7 % of its periods
-without, about 0.7 % with priority 50.
+The spinning thread gets the priority, and so does the EventsExecutor's timer thread (it fires
+the timers: left at normal priority, every busy neighbour delayed the simulator's and the
+bridge's ticks); DDS's own threads keep normal scheduling, so the loop preempts them but never
+the other way round. Measured here (bench/bench_ros_loop.py ``--stress 2``): with two CPU burners
+on the two cores, the 1 kHz loop missed 5-18 % of its periods without, 0.55-0.75 % with priority
+50 on the loop thread alone, about 0.3 % with the timer thread at 50 too (30 s runs).
 """
 
 from __future__ import annotations

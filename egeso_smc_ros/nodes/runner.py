@@ -39,7 +39,14 @@ from rclpy.qos import ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 from ..core.errors import ConfigurationError, DesignError
-from .scheduling import RealtimeSettings, apply_to_this_thread, current_scheduling
+from .scheduling import (
+    RealtimeSettings,
+    apply_to_this_thread,
+    current_scheduling,
+    process_threads,
+    set_thread_priority,
+    thread_name,
+)
 
 #: Longest wait of one ``spin_once``: bounds how long a stop request can go unnoticed.
 WAKE_PERIOD = 0.1
@@ -209,7 +216,11 @@ def _spin(executor: Executor, context: Any, nodes: list[Node], stop: StopRequest
     # What start-up allocated stays alive; out of the collector's sight, a full collection no
     # longer walks it (such a pause was seen to cost a 1 kHz loop several periods).
     gc.freeze()
-    _schedule(nodes)
+    before = process_threads()
+    settings = _schedule(nodes)  # before any callback runs: locking memory takes ~0.1 s
+    if settings.priority > 0:
+        executor.spin_once(timeout_sec=0.0)  # the EventsExecutor starts its timer thread here
+        _schedule_timer_threads(nodes[0], settings.priority, process_threads() - before)
 
     def stopping() -> bool:
         return stop() or any(getattr(n, "stop_requested", False) for n in nodes)
@@ -224,18 +235,36 @@ def _spin(executor: Executor, context: Any, nodes: list[Node], stop: StopRequest
             node.drain(executor)  # type: ignore[attr-defined]
 
 
-def _schedule(nodes: list[Node]) -> None:
-    """Real-time scheduling of this (the spinning) thread, as the nodes ask (nodes/realtime.py)."""
+def _schedule(nodes: list[Node]) -> RealtimeSettings:
+    """Real-time scheduling of this (the spinning) thread, as the nodes ask (nodes/realtime.py);
+    the settings applied (priority 0 where the OS refused it)."""
     asked = [n.realtime for n in nodes if isinstance(getattr(n, "realtime", None), RealtimeSettings)]
     settings = RealtimeSettings.combine(asked)
     if not nodes or settings == RealtimeSettings():
-        return
+        return settings
     logger = nodes[0].get_logger()
-    for warning in apply_to_this_thread(settings):
+    warnings = apply_to_this_thread(settings)
+    for warning in warnings:
         logger.warning(warning)
     cpus = f", CPUs {list(settings.cpu_affinity)}" if settings.cpu_affinity else ""
     locked = ", memory locked" if settings.lock_memory else ""
     logger.info(f"loop thread: {current_scheduling()}{cpus}{locked}")
+    if any("SCHED_FIFO" in w for w in warnings):
+        return RealtimeSettings(0, settings.cpu_affinity, settings.lock_memory)
+    return settings
+
+
+def _schedule_timer_threads(node: Node, priority: int, new_threads: set[int]) -> None:
+    """The loop thread's priority for the executor's timer thread (``new_threads`` but DDS's):
+    the EventsExecutor fires timers from a thread of its own, which at normal priority a busy
+    neighbour delays, and the simulator's or the bridge's tick with it."""
+    timer_threads = [t for t in sorted(new_threads) if not thread_name(t).startswith("dds.")]
+    refused = [r for r in (set_thread_priority(t, priority) for t in timer_threads) if r]
+    if refused:
+        why = f"SCHED_FIFO {priority} for the executor's timer thread refused ({refused[0]})"
+        node.get_logger().warning(why)
+    elif timer_threads:
+        node.get_logger().info(f"executor timer thread: SCHED_FIFO {priority}")
 
 
 def _teardown(executor: Executor | None, context: Any, nodes: list[Node], acknowledge: bool) -> None:

@@ -64,6 +64,31 @@ def apply_to_this_thread(settings: RealtimeSettings) -> list[str]:
     return warnings
 
 
+def process_threads() -> set[int]:
+    """The thread ids (TIDs) of this process."""
+    try:
+        return {int(tid) for tid in os.listdir("/proc/self/task")}
+    except OSError:  # no procfs
+        return set()
+
+
+def thread_name(tid: int) -> str:
+    try:
+        with open(f"/proc/self/task/{tid}/comm") as f:
+            return f.read().strip()
+    except OSError:
+        return ""
+
+
+def set_thread_priority(tid: int, priority: int) -> str | None:
+    """SCHED_FIFO ``priority`` for thread ``tid`` of this process; the OS's reason if refused."""
+    try:
+        os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as exc:
+        return exc.strerror or str(exc)
+    return None
+
+
 def current_scheduling() -> str:
     """The calling thread's policy and priority, e.g. ``SCHED_FIFO 50``."""
     policy = os.sched_getscheduler(0)
