@@ -102,3 +102,24 @@ def test_periods_integrated_follow_the_wall_clock(gaps: list[float]) -> None:
 def test_period_must_be_positive() -> None:
     with pytest.raises(ConfigurationError, match="period"):
         PeriodClock(0.0)
+
+
+def test_precomputed_observer_steps_are_the_ones_late_samples_use() -> None:
+    """After ``precompute`` every gap of 1-10 whole periods (as the stamps give them) finds its
+    exact step computed; the estimates equal those of an observer computing on demand."""
+    from egeso_smc_ros.core import load_scenario
+    from egeso_smc_ros.core.sampled import SampledObserver, elapsed_since
+
+    sc = load_scenario("slfm")
+    ready = SampledObserver(sc.build_loop("proposed").observer, None, sc.step)
+    ready.precompute()
+    cache = dict(ready.observer._discrete)
+    on_demand = SampledObserver(sc.build_loop("proposed").observer, None, sc.step)
+    stamps = [0, 1, 2, 5, 6, 16, 17]  # [ms]: late samples of 3 and 10 periods
+    for k, ms in enumerate(stamps):
+        gap = None if k == 0 else elapsed_since(stamps[k - 1] * MS, ms * MS, MS)
+        a = ready.update(0.01 * k, 0.5, elapsed=gap)
+        b = on_demand.update(0.01 * k, 0.5, elapsed=gap)
+        assert a.x_hat.tolist() == b.x_hat.tolist()
+    assert ready.observer._discrete.keys() == cache.keys()  # no new exponential in the run
+    assert len(cache) == 10

@@ -107,6 +107,16 @@ class SampledObserver:
     def started(self) -> bool:
         return self.z is not None
 
+    def precompute(self, max_periods: int = 10) -> None:
+        """Compute the exact steps over 1 to ``max_periods`` periods ahead (one matrix
+        exponential each), so that the first sample and the first late ones of a real-time run
+        cost no computation (an exponential took ~10 ms at the first sample, 10 periods at 1 kHz).
+        """
+        dt_ns = period_ns(self.dt)
+        for periods in range(1, max_periods + 1):
+            gap = elapsed_since(0, periods * dt_ns, dt_ns)
+            self.observer.discretize(self.dt if gap is None else gap)
+
     def update(self, y: float, u_prev: float, elapsed: float | None = None) -> Estimate:
         """Estimate at this sample from y_k and u_(k-1) (ignored at the first sample).
 

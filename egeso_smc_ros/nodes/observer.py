@@ -53,6 +53,7 @@ class ObserverNode(Node):
             "|y - C x-hat| above this is reported as unhealthy on /diagnostics (0 = off)",
         )
         self.observer = SampledObserver(loop.observer, loop.x_hat0, self.dt)
+        self.observer.precompute()
         self.dt_ns = period_ns(self.dt)
         self.names = estimate_names(plant.state_names, loop.observer.k_d)
         qos = loop_subscription_qos(self.timing == LOCKSTEP)
