@@ -25,13 +25,12 @@ from ..core.observer import Estimate, estimate_names
 from ..core.plant import default_output_joint
 from ..core.sampled import SampledController, elapsed_since, period_ns, stamp_seconds
 from ..core.scenario import build_controller, tuned_spec
-from .diagnostics import ERROR, OK, WARN, Diagnostics, SampleStats, ThrottledLog
+from .diagnostics import ERROR, OK, WARN, Diagnostics, SampleStats, ThrottledLog, create_report_timer
 from .messages import (
     JointReader,
     JointStateMessage,
     RecordedPublisher,
     published_counts,
-    steady_clock,
 )
 from .parameters import (
     LOCKSTEP,
@@ -94,7 +93,7 @@ class ControllerNode(Node):
         self.sigma = float("nan")
         self.faults: list[str] = []
         self.stats = SampleStats()
-        self.create_timer(1.0, self.publish_diagnostics, clock=steady_clock())
+        create_report_timer(self, self.publish_diagnostics)
         self.get_logger().info(f"{self.key} ({controller.name}) at {1.0 / self.dt:.0f} Hz, {self.timing}")
 
     # ------------------------------------------------------------ parameters

@@ -2,19 +2,43 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
+from collections.abc import Callable
 from typing import Any
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 
-from .messages import ns_stamp
+from .messages import ns_stamp, steady_clock
 from .parameters import LOCKSTEP
 from .qos import DIAGNOSTICS_QOS
 
 OK, WARN, ERROR = DiagnosticStatus.OK[0], DiagnosticStatus.WARN[0], DiagnosticStatus.ERROR[0]
+#: [s] each node's periodic report starts this long after the previous one's in its process (not
+#: a divisor of the period: the reports of several nodes never fall due together).
+REPORT_PHASE_STEP = 0.137
+_reports = itertools.count()
+
+
+def create_report_timer(node: Node, callback: Callable[[], None], period: float = 1.0) -> None:
+    """Call ``callback`` every ``period`` seconds on the steady clock, its phase spread from the
+    other reports of this process: nodes composed in one process otherwise all report in the same
+    millisecond, a burst of 4-6 ms a second that cost a 1 kHz loop several periods."""
+    clock = steady_clock()
+    delay = (next(_reports) * REPORT_PHASE_STEP) % period
+    if delay == 0.0:
+        node.create_timer(period, callback, clock=clock)
+        return
+
+    def start() -> None:
+        first.cancel()
+        node.create_timer(period, callback, clock=clock)
+        callback()
+
+    first = node.create_timer(delay, start, clock=clock)
 
 
 class ThrottledLog:

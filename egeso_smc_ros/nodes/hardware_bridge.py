@@ -50,7 +50,7 @@ from ..core.errors import ConfigurationError
 from ..core.plant import SLFM_JOINTS
 from ..core.safety import SafetyLayer, SafetyLimits
 from ..core.sampled import NANOSECONDS
-from .diagnostics import ERROR, OK, WARN, Diagnostics, ThrottledLog
+from .diagnostics import ERROR, OK, WARN, Diagnostics, ThrottledLog, create_report_timer
 from .messages import (
     JointReader,
     JointStateMessage,
@@ -172,7 +172,7 @@ class HardwareBridge(Node):
         self.measurements = 0
         self.max_abs_forwarded = 0.0
         steady = steady_clock()
-        self.create_timer(1.0, self.publish_diagnostics, clock=steady)
+        create_report_timer(self, self.publish_diagnostics)
         if not lockstep:
             self.create_timer(self.dt, self.on_timer, clock=steady)
         self.get_logger().info(

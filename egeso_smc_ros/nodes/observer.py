@@ -18,13 +18,12 @@ from sensor_msgs.msg import JointState
 from ..core.observer import estimate_names
 from ..core.plant import default_output_joint
 from ..core.sampled import SampledObserver, elapsed_since, period_ns
-from .diagnostics import OK, WARN, Diagnostics, SampleStats, ThrottledLog
+from .diagnostics import OK, WARN, Diagnostics, SampleStats, ThrottledLog, create_report_timer
 from .messages import (
     JointReader,
     JointStateMessage,
     RecordedPublisher,
     published_counts,
-    steady_clock,
 )
 from .parameters import LOCKSTEP, declare_float, declare_loop_parameters, declare_string
 from .qos import loop_subscription_qos
@@ -68,7 +67,7 @@ class ObserverNode(Node):
         self.last_values: list[float] = []
         self.innovation = 0.0
         self.stats = SampleStats()
-        self.create_timer(1.0, self.publish_diagnostics, clock=steady_clock())
+        create_report_timer(self, self.publish_diagnostics)
         self.get_logger().info(
             f"{self.key}: k_d = {loop.observer.k_d}, observer poles "
             f"{np.round(np.linalg.eigvals(loop.observer.F), 3).tolist()}"

@@ -26,7 +26,16 @@ from ..core.plant import SLFM_JOINTS, SLFM_STATE_NAMES, default_output_joint
 from ..core.safety import SafetyLayer, SafetyLimits
 from ..core.sampled import LockstepInputs, PeriodClock, SampledPlant, period_ns, stamp_seconds
 from ..core.sensor import Sensor
-from .diagnostics import ERROR, OK, WARN, Diagnostics, LatencyHistogram, SampleStats, ThrottledLog
+from .diagnostics import (
+    ERROR,
+    OK,
+    WARN,
+    Diagnostics,
+    LatencyHistogram,
+    SampleStats,
+    ThrottledLog,
+    create_report_timer,
+)
 from .messages import (
     JointReader,
     JointStateMessage,
@@ -184,7 +193,7 @@ class PlantSimulator(Node):
         self.stats = SampleStats()  # one entry per step: rate and RK4 time
         self.stop_requested = False  # read by the process runner
         steady = steady_clock()
-        self.create_timer(1.0, self.publish_diagnostics, clock=steady)
+        create_report_timer(self, self.publish_diagnostics)
         if self.timing == LOCKSTEP:
             self.create_timer(0.05, self.lockstep_watchdog, clock=steady)
             self.get_logger().info(f"lockstep at dt = {self.dt} s, waiting for peers")

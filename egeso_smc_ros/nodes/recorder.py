@@ -27,7 +27,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ..runs.bag import DEFAULT_TOPICS, STORAGES, BagWriter, rosbags_qos
-from .diagnostics import ERROR, OK, WARN, Diagnostics
+from .diagnostics import ERROR, OK, WARN, Diagnostics, create_report_timer
 from .messages import steady_clock
 from .parameters import declare_bool, declare_float, declare_string
 from .qos import RECORDER_LAG
@@ -88,7 +88,7 @@ class Recorder(Node):
         self.create_timer(0.1, self.discover, clock=clock)
         self.create_timer(1.0, self.check_types, clock=clock)
         self.create_timer(flush_period, self.writer.flush, clock=clock)
-        self.create_timer(1.0, self.publish_diagnostics, clock=clock)
+        create_report_timer(self, self.publish_diagnostics)
         self.get_logger().info(f"recording {len(self.wanted)} topics into {path}")
 
     # ------------------------------------------------------------ discovery

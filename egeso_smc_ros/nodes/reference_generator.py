@@ -23,7 +23,7 @@ from ..core.errors import ConfigurationError
 from ..core.plant import default_output_joint
 from ..core.profiles import Profile, profile_from_dict
 from ..core.sampled import stamp_seconds
-from .diagnostics import OK, Diagnostics
+from .diagnostics import OK, Diagnostics, create_report_timer
 from .messages import JointStateMessage, RecordedPublisher, decode_clock, published_counts, steady_clock
 from .parameters import LOCKSTEP, declare_float, declare_loop_parameters, declare_string
 from .qos import CLOCK_QOS
@@ -86,7 +86,7 @@ class ReferenceGenerator(Node):
             )
             self.start = time.monotonic()
             self.create_timer(1.0 / rate, self.on_timer, clock=steady)
-        self.create_timer(1.0, self.publish_diagnostics, clock=steady)
+        create_report_timer(self, self.publish_diagnostics)
 
     def publish(self, ns: int, t: float) -> None:
         self.r, self.w = self.setpoint(t), self.disturbance(t)
