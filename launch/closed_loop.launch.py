@@ -13,11 +13,19 @@ simulator then waits for it before the first sample).
 `composed:=false` starts one process per node, as `ros2 run` does. Same node names, topics, QoS
 and parameters either way.
 
+`robot_state_publisher:=true` also starts robot_state_publisher with the package's URDF of the
+SRV02 and its flexible link (urdf/srv02_flexible_link.urdf, joints `servo` and `tip`) as
+`robot_description`, in the same namespace, so that RViz or Foxglove show the arm moving from
+`joint_states` (with `timing:=lockstep` the stamps are sim time: set RViz's use_sim_time).
+
 With `duration:=S` (> 0) the launch ends when the run is complete: the simulator stops its
 process and the launch shuts down the rest (the recorder closes its bag). `keep_alive:=true`
 keeps every node running after the run until Ctrl-C.
 """
 
+from pathlib import Path
+
+from ament_index_python.packages import get_package_share_directory
 from launch.actions import DeclareLaunchArgument, EmitEvent, RegisterEventHandler
 from launch.conditions import IfCondition, UnlessCondition
 from launch.event_handlers import OnProcessExit
@@ -30,6 +38,12 @@ from launch_ros.substitutions import FindPackageShare
 from launch import LaunchDescription
 
 NODES = ("plant_simulator", "observer", "controller", "reference_generator")
+URDF = "urdf/srv02_flexible_link.urdf"
+
+
+def robot_description() -> str:
+    """The installed URDF's text (robot_state_publisher takes the XML itself)."""
+    return (Path(get_package_share_directory("egeso_smc_ros")) / URDF).read_text()
 
 
 def generate_launch_description() -> LaunchDescription:
@@ -112,6 +126,14 @@ def generate_launch_description() -> LaunchDescription:
         output="screen",
         emulate_tty=True,
     )
+    state_publisher = Node(
+        package="robot_state_publisher",
+        executable="robot_state_publisher",
+        namespace=namespace,
+        parameters=[{"robot_description": robot_description()}],
+        condition=IfCondition(LaunchConfiguration("robot_state_publisher")),
+        output="screen",
+    )
     # The process holding the simulator ends once the run of `duration` is complete: then the
     # whole launch shuts down (the recorder takes what is pending and closes the bag).
     end_with_simulator = [
@@ -159,9 +181,15 @@ def generate_launch_description() -> LaunchDescription:
             DeclareLaunchArgument(
                 "bag", default_value="", description="record the run into this bag folder ('' = no recorder)"
             ),
+            DeclareLaunchArgument(
+                "robot_state_publisher",
+                default_value="false",
+                description="also start robot_state_publisher with the SRV02 flexible-link URDF",
+            ),
             *separate,
             loop,
             recorder,
+            state_publisher,
             *end_with_simulator,
         ]
     )

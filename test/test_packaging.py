@@ -116,6 +116,10 @@ def test_colcon_build_installs_every_executable(tmp_path: Path) -> None:
     # Installed data: scenarios and parameters are found from the install share folder.
     share = found / "share" / "egeso_smc_ros"
     assert (share / "package.xml").is_file()
+    # The robot description, where a launch file's robot_state_publisher reads it.
+    assert (share / "urdf" / "srv02_flexible_link.urdf").read_text() == (
+        ROOT / "urdf" / "srv02_flexible_link.urdf"
+    ).read_text()
     assert {p.stem for p in (share / "config" / "scenarios").glob("*.yaml")} >= {
         "example1",
         "example2",
