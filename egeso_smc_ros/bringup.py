@@ -25,6 +25,7 @@ from .core.errors import ConfigurationError, DesignError
 from .core.sampled import LOCKSTEP, TIMING_MODES
 from .core.scenario import load_scenario
 from .runs.closed_loop import LAYOUTS, default_bag_name, run_closed_loop
+from .runs.progress import Progress
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -48,7 +49,13 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
     bag = None if args.no_bag else args.bag_dir / default_bag_name(args.scenario, args.controller)
+    progress = None
     try:
+        scenario = load_scenario(args.scenario)
+        # On a terminal, and not with --json (scripted use): quiet otherwise.
+        horizon = scenario.horizon if args.duration is None else args.duration
+        label = f"{args.scenario}/{args.controller}"
+        progress = Progress(horizon, label, enabled=False if args.json else None)
         started = time.monotonic()
         result = run_closed_loop(
             args.scenario,
@@ -58,12 +65,15 @@ def main(argv: list[str] | None = None) -> int:
             log_dir=args.logs,
             bag=bag,
             layout=args.layout,
+            on_progress=progress.update,
         )
         wall = time.monotonic() - started
-        scenario = load_scenario(args.scenario)
     except (ConfigurationError, DesignError, RuntimeError) as exc:
+        if progress is not None:
+            progress.close()
         print(f"bringup: {exc}", file=sys.stderr)
         return 2
+    progress.close()
     indices = result.indices(scenario.transient_end)
     loop = {**result.loop, "wall_time_s": wall}
     print(

@@ -25,6 +25,7 @@ from .core.sampled import LOCKSTEP, TIMING_MODES
 from .core.scenario import Scenario, load_scenario
 from .runs.analysis import BagRun, analyze_bag, comparison, describe, table_csv, table_text
 from .runs.closed_loop import run_closed_loop
+from .runs.progress import Progress
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -48,14 +49,26 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     out = args.out or Path("out/compare") / f"{scenario.name}_{datetime.now():%Y%m%d_%H%M%S}"
     runs: list[BagRun] = []
-    for key in keys:
+    horizon = scenario.horizon if args.duration is None else args.duration
+    for n, key in enumerate(keys, 1):
         bag = out / key
         print(f"compare: {scenario.label(key)} over ROS ({args.mode}) -> {bag}", flush=True)
+        progress = Progress(horizon, f"[{n}/{len(keys)}] {key}")  # on a terminal only
         try:
             logs = out / "logs" / key
-            run_closed_loop(args.scenario, key, args.mode, args.duration, bag=bag, log_dir=logs)
+            run_closed_loop(
+                args.scenario,
+                key,
+                args.mode,
+                args.duration,
+                bag=bag,
+                log_dir=logs,
+                on_progress=progress.update,
+            )
+            progress.close()
             runs.append(analyze_bag(bag))
         except (ConfigurationError, DesignError, RuntimeError) as exc:
+            progress.close()
             print(f"compare: {key}: {exc}", file=sys.stderr)
     if not runs:
         return 2

@@ -114,7 +114,13 @@ class _Monitor:
     arm: Callable[[], bool]
 
 
-def _monitor(record: LoopRecord, timing: str, context: object, samples: bool) -> _Monitor:
+def _monitor(
+    record: LoopRecord,
+    timing: str,
+    context: object,
+    samples: bool,
+    on_progress: Callable[[float, int], None] | None = None,
+) -> _Monitor:
     """A node that follows the nodes' /diagnostics (run start and end, published and recorded
     counts) and, with ``samples``, records ground truth, set points and commands itself."""
     from diagnostic_msgs.msg import DiagnosticArray
@@ -146,6 +152,8 @@ def _monitor(record: LoopRecord, timing: str, context: object, samples: bool) ->
                 record.finished = values.get("finished") == "True"
                 if record.first_wall is None and values.get("started") == "True":
                     record.first_wall = time.monotonic()
+                if on_progress is not None and values.get("started") == "True":
+                    on_progress(float(values.get("sim_time_s", "nan")), int(values.get("steps", "0")))
 
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, DIAGNOSTICS_QOS)
     if not samples:
@@ -180,6 +188,7 @@ def run_closed_loop(
     layout: str = "single",
     watch_samples: bool = True,
     loop_overrides: dict[str, Any] | None = None,
+    on_progress: Callable[[float, int], None] | None = None,
 ) -> LoopRun:
     """Run the loop in the processes of ``layout`` and return the run.
 
@@ -189,7 +198,8 @@ def run_closed_loop(
     unless ``watch_samples`` is false: then nothing but the loop itself takes the samples, and
     the run returned holds the loop figures only (``loop``, ``exit_codes``; no samples).
     ``loop_overrides``: parameters for the four loop nodes (e.g. ``{"thread_priority": 0}`` for
-    normal scheduling in real time).
+    normal scheduling in real time). ``on_progress(sim_time_s, steps)`` is called with each
+    status of the running simulator (once a second; e.g. a :class:`~.progress.Progress`).
 
     Raises
     ------
@@ -230,7 +240,7 @@ def run_closed_loop(
         monitor = None
         procs: dict[str, subprocess.Popen[bytes]] = {}
         try:
-            monitor = _monitor(record, timing, context, samples=watch)
+            monitor = _monitor(record, timing, context, samples=watch, on_progress=on_progress)
             for group in groups:
                 name = "+".join(group)
                 with open(logs / f"{name}.log", "wb") as log:
