@@ -141,7 +141,9 @@ def _fmt(value: Any) -> str:
 
 
 class Diagnostics:
-    """A node's /diagnostics publisher: one status named ``egeso_smc_ros: <role>``.
+    """A node's /diagnostics publisher: one status named ``egeso_smc_ros: <role>``, or
+    ``egeso_smc_ros: <namespace>/<role>`` for a node in a namespace (two arms side by side
+    report under names of their own).
 
     Stamped with the latest sample's (sim) time in lockstep, else the node clock, so that a
     lockstep bag's diagnostics line up with its samples.
@@ -149,7 +151,8 @@ class Diagnostics:
 
     def __init__(self, node: Node, role: str, timing: str = "", hardware_id: str = "") -> None:
         self.node = node
-        self.name = f"egeso_smc_ros: {role}"
+        namespace = node.get_namespace().strip("/")
+        self.name = f"egeso_smc_ros: {namespace + '/' if namespace else ''}{role}"
         self.timing = timing
         self.hardware_id = hardware_id
         self.publisher = node.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
