@@ -94,9 +94,10 @@ def generate_launch_description() -> LaunchDescription:
                 emulate_tty=True,
             )
         )
-    # One process: every node of it reads params_file and the shared entries by its own name;
-    # the simulator's own entries are node-targeted ROS arguments. (No `name` here: a node-name
-    # remap would rename every node of the process.)
+    # One process: every node of it reads params_file and the shared entries by its own name.
+    # The simulator's entries go to the whole process too: only the simulator declares them,
+    # the other nodes ignore them. (Node-targeted `-p plant_simulator:...` cannot name a node in
+    # a namespace, and a `name` here would rename every node of the process.)
     loop = Node(
         package="egeso_smc_ros",
         executable="composed",
@@ -104,12 +105,7 @@ def generate_launch_description() -> LaunchDescription:
         # With a bag the recorder joins the process (measured faster here than a process of
         # its own, lockstep and real time alike); '' is no node.
         arguments=[*NODES, PythonExpression(["'recorder' if '", bag, "' else ''"])],
-        parameters=[params_file, shared, {"output": bag}],
-        ros_arguments=[
-            arg
-            for key, value in simulator_arguments.items()
-            for arg in ("-p", [f"plant_simulator:{key}:=", value])
-        ],
+        parameters=[params_file, shared, simulator, {"output": bag}],
         condition=IfCondition(composed),
         output="screen",
         emulate_tty=True,

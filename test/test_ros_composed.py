@@ -89,11 +89,19 @@ def test_node_targeted_arguments_reach_one_node_of_the_process(ros_domain: int, 
     procs.no_traceback("composed")
 
 
-def test_run_of_a_duration_ends_the_process_when_asked(ros_domain: int, tmp_path: Path) -> None:
+@pytest.mark.parametrize("namespace", ["", "/arm1"])
+def test_run_of_a_duration_ends_the_process_when_asked(
+    ros_domain: int, tmp_path: Path, namespace: str
+) -> None:
     """``exit_when_finished`` (what the launch file sets for a run with a duration): the
-    composed loop stops by itself once the run is complete, status 0."""
-    args = ["--params-file", str(SLFM_PARAMS)]
-    args += ["-p", "plant_simulator:duration:=0.5", "-p", "plant_simulator:exit_when_finished:=true"]
+    composed loop stops by itself once the run is complete, status 0. The simulator's entries
+    come as the launch file gives them, in a ``/**`` section for the whole process (only the
+    simulator declares them), which reaches it in a namespace too."""
+    process_wide = tmp_path / "launch_params.yaml"
+    process_wide.write_text("/**:\n  ros__parameters:\n    duration: 0.5\n    exit_when_finished: true\n")
+    args = ["--params-file", str(SLFM_PARAMS), "--params-file", str(process_wide)]
+    if namespace:
+        args += ["-r", f"__ns:={namespace}"]
     with Processes(tmp_path) as procs:
         composed(procs, LOOP, args)
         code, elapsed = procs.wait("composed", 60.0)

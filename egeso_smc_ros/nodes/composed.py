@@ -7,7 +7,8 @@ hardware_bridge (default: the four loop nodes). Each runs under its own node nam
 topics, QoS and parameters as when started alone with ``ros2 run``: the ROS arguments apply to
 every node (a params file's ``/**`` and ``/**/<node>`` sections reach the node they name), and
 rcl's node-targeted forms address one node, e.g. ``-r observer:__ns:=/arm1`` or
-``-p plant_simulator:duration:=14.0``.
+``-p plant_simulator:duration:=14.0`` (in the root namespace only: rcl's ``-p NODE:`` takes no
+namespace, so in one use a params file's ``/**/<node>`` section).
 
 Deliveries between nodes of one process cost several times less than between processes (see
 bench/bench_ros_loop.py), which is what makes a 1 kHz loop in Python hold its period.
