@@ -3,10 +3,13 @@
 Usage::
 
     python -m egeso_smc_ros.reproduce {table1,table2,slfm} [--json FILE] [--plots DIR]
+    python -m egeso_smc_ros.reproduce my_arm.yaml [--controllers KEYS] [--json FILE] [--plots DIR]
 
 Prints the paper's table layout (with its scale factors): our value, the paper's value and their
 ratio per cell. The paper's numbers (config/paper_tables.yaml) are only the comparison column.
-``--json`` writes our indices in plain units (no scale factors).
+Any other target is a scenario (a name or a path to a YAML file, e.g. one of your own arm): its
+controllers' indices, without a paper column. ``--json`` writes our indices in plain units (no
+scale factors).
 """
 
 from __future__ import annotations
@@ -56,7 +59,7 @@ def _scale_label(scale: float) -> str:
 
 def format_table(table: dict[str, Any], ours: dict[str, dict[str, float]], labels: dict[str, str]) -> str:
     """The paper's table with 'ours / paper (ratio)' in each cell, in the paper's scale."""
-    scale = table["scale"]
+    scale = {k: table["scale"].get(k, 1.0) for k in INDEX_NAMES}
     head = ["Controller".ljust(22)] + [
         f"{COLUMN_TITLES[k]}{_scale_label(scale[k])}".ljust(25) for k in INDEX_NAMES
     ]
@@ -132,6 +135,13 @@ def write_plots(
             )
         )
         return out
+    if target == "own":  # a scenario of one's own: output and control signal
+        out.append(
+            plots.output_and_control(
+                by_label, folder / f"{scenario.name}_output_control.png", "y", "u", scenario.description
+            )
+        )
+        return out
     first, example = (2, 1) if target == "table1" else (5, 2)
     out.append(
         plots.output_and_control(
@@ -162,7 +172,9 @@ def write_plots(
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="reproduce", description=__doc__.split("\n\n")[0])
-    parser.add_argument("target", choices=TARGETS)
+    parser.add_argument(
+        "target", help=f"{', '.join(TARGETS)} (the paper's tables) or a scenario: a name or a .yaml path"
+    )
     parser.add_argument("--json", type=Path, help="write our indices (plain units) to this file")
     parser.add_argument("--plots", type=Path, help="write the paper's figures (PNG) into this folder")
     parser.add_argument("--mode", choices=SIMULATION_MODES, help="override the scenario's simulation mode")
@@ -171,9 +183,16 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
     try:
-        table = paper_tables()[args.target]
-        scenario = load_scenario(table["scenario"])
-        keys = args.controllers.split(",") if args.controllers else list(PAPER_CONTROLLERS)
+        if args.target in TARGETS:
+            table = paper_tables()[args.target]
+            scenario = load_scenario(table["scenario"])
+            default_keys = list(PAPER_CONTROLLERS)
+        else:  # a scenario of one's own: our indices only
+            scenario = load_scenario(args.target)
+            table = {"title": f"{scenario.name}: {scenario.description}", "scale": {}, "rows": {}}
+            paper = [k for k in PAPER_CONTROLLERS if k in scenario.controllers]
+            default_keys = paper or list(scenario.controllers)
+        keys = args.controllers.split(",") if args.controllers else default_keys
         results, notes = run_scenario(scenario, keys, args.mode)
     except (ConfigurationError, DesignError) as exc:
         print(f"reproduce: {exc}", file=sys.stderr)
@@ -196,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
     details = {k: r.summary(scenario.transient_end) for k, r in results.items()}
     print("\nStep response (plain units):")
     for key, d in details.items():
-        extra = f", peak |alpha| {d['peak_abs_x2']:.4f} rad" if args.target == "slfm" else ""
+        extra = f", peak |alpha| {d['peak_abs_x2']:.4f} rad" if scenario.plant.name.startswith("slfm") else ""
         print(
             f"  {labels[key]:<22} overshoot {d['overshoot_percent']:6.2f} %, 2 % settling "
             f"{d['settling_time_s']:.3f} s, peak |u| {d['peak_abs_u']:.3f}{extra}"
@@ -211,7 +230,8 @@ def main(argv: list[str] | None = None) -> int:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(payload, indent=2, allow_nan=True))
     if args.plots:
-        for path in write_plots(args.target, scenario, results, args.plots):
+        target = args.target if args.target in TARGETS else "own"
+        for path in write_plots(target, scenario, results, args.plots):
             print(f"wrote {path}")
     return 0
 

@@ -230,7 +230,14 @@ class Probe:
 
     def statuses(self, role: str, since: float = -math.inf) -> list[Status]:
         """The statuses of node ``role`` (e.g. ``hardware_bridge``) received since ``since``."""
-        return [s for s in self.diagnostics if s.name == f"egeso_smc_ros: {role}" and s.wall >= since]
+        # A node in a namespace reports as "egeso_smc_ros: <namespace>/<role>".
+        names = (f"egeso_smc_ros: {role}", f"/{role}")
+        return [
+            s
+            for s in self.diagnostics
+            if (s.name == names[0] or (s.name.startswith("egeso_smc_ros: ") and s.name.endswith(names[1])))
+            and s.wall >= since
+        ]
 
     def latest(self, role: str) -> dict[str, str]:
         found = self.statuses(role)

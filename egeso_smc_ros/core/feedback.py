@@ -14,7 +14,10 @@ def closed_loop_matrix(plant: LinearPlant, Kx: np.ndarray) -> np.ndarray:
     Abar = plant.A + plant.Bu @ np.reshape(Kx, (1, plant.n))
     if not is_hurwitz(Abar):
         eig = np.round(np.linalg.eigvals(Abar), 4)
-        raise DesignError(f"controller.state_feedback: A + Bu Kx is not Hurwitz (eigenvalues {eig})")
+        raise DesignError(
+            f"controller.state_feedback: A + Bu Kx is not Hurwitz (eigenvalues {eig}); "
+            "give state_feedback.poles in the open left half-plane instead of this gain"
+        )
     return Abar
 
 

@@ -55,7 +55,10 @@ def place_siso(A: np.ndarray, B: np.ndarray, poles: object, name: str = "poles")
     # Scale-aware rank test: a badly scaled but controllable pair must not be refused.
     s = np.linalg.svd(ctrb, compute_uv=False)
     if s[-1] <= 1e-12 * s[0]:
-        raise DesignError(f"{name}: the pair is not controllable (cond = {s[0] / max(s[-1], 1e-300):.2e})")
+        raise DesignError(
+            f"{name}: the pair is not controllable (cond = {s[0] / max(s[-1], 1e-300):.2e}): no pole set "
+            "can be placed; check the matrices, or give the gain itself instead of poles"
+        )
     coeffs = np.real(np.poly(p))
     phi = np.zeros_like(A)
     for c in coeffs:  # Horner: phi(A) = A^n + a1 A^(n-1) + ... + an I
