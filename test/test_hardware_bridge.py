@@ -249,6 +249,97 @@ def test_realtime_commands_reach_the_driver_a_constant_delay_after_their_sample(
     assert all(c in (0, -signal.SIGINT) for c in codes.values()), codes
 
 
+# ---------------------------------------------------------------- lifecycle
+def test_managed_bridge_forwards_only_while_active(probe: Probe, tmp_path: Path) -> None:
+    """``autostart: false``: the bridge waits for a lifecycle manager (here the probe, through
+    the lifecycle services). Unconfigured: nothing reaches the driver; configure -> inactive:
+    0 V every period and nothing else though commands of 2 V come; activate: the 2 V arrive
+    (from 0 V first); deactivate: 0 V at once, then 0 V only; cleanup -> unconfigured: silence.
+    A configure without a driver fails with the reason, the bridge stays unconfigured."""
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState, GetState
+
+    ns = "/managed"
+    common = {"timing": "realtime", "rate_hz": RATE_HZ, "theta_units": "rad"}
+    bridge = {**common, "autostart": False, "measurement_timeout": 1.0, "command_timeout": 1.0}
+    extra = params_file(tmp_path, "managed.yaml", {"hardware_bridge": bridge, "fake_driver": common})
+    args = ["--params-file", str(extra), "-r", f"__ns:={ns}"]
+    node = probe.node
+    forwarded: list[tuple[float, float]] = []
+    sub = node.create_subscription(
+        Float64MultiArray,
+        f"{ns}/{COMMAND_TOPIC}",
+        lambda m: forwarded.append((time.monotonic(), m.data[0])),
+        loop_qos(True, depth=1000),
+    )
+    pub = node.create_publisher(JointState, f"{ns}/command", loop_qos(True, depth=100))
+    sender = node.create_timer(
+        0.005, lambda: pub.publish(joint_state(time.time_ns(), ("motor",), effort=(2.0,)))
+    )
+    change = node.create_client(ChangeState, f"{ns}/hardware_bridge/change_state")
+    get = node.create_client(GetState, f"{ns}/hardware_bridge/get_state")
+
+    def transition(transition_id: int) -> bool:
+        return probe.call(change, ChangeState.Request(transition=Transition(id=transition_id))).success
+
+    def state() -> str:
+        return probe.call(get, GetState.Request()).current_state.label
+
+    def since(t: float) -> list[float]:
+        return [u for wall, u in forwarded if wall >= t]
+
+    procs = Processes(tmp_path)
+    try:
+        procs.start_node("hardware_bridge", args)
+        assert change.wait_for_service(timeout_sec=30.0) and get.wait_for_service(timeout_sec=30.0)
+        assert state() == "unconfigured"
+        # No driver yet: configure fails with its reason and changes nothing.
+        assert not transition(Transition.TRANSITION_CONFIGURE)
+        assert state() == "unconfigured"
+        assert "configure: no driver publishing on /managed/driver/joint_states" in procs.log(
+            "hardware_bridge"
+        )
+        procs.start_node("fake_driver", args)
+        probe.spin_until(
+            lambda: node.count_publishers(f"{ns}/driver/joint_states") > 0, 30.0, "driver", procs
+        )
+        probe.spin_for(1.0, procs)
+        assert not forwarded, "an unconfigured bridge sent something"
+        probe.spin_until(lambda: transition(Transition.TRANSITION_CONFIGURE), 10.0, "configure", procs)
+        assert state() == "inactive"
+        t_inactive = time.monotonic()
+        probe.spin_for(1.0, procs)
+        zeros = since(t_inactive)
+        assert len(zeros) > 100 and set(zeros) == {0.0}, set(zeros)  # 0 V every period, nothing else
+        t_active = time.monotonic()
+        assert transition(Transition.TRANSITION_ACTIVATE) and state() == "active"
+        probe.spin_until(lambda: 2.0 in since(t_active), 5.0, "2 V at the driver", procs)
+        assert since(t_active)[0] == 0.0  # forwarding starts from 0 V
+        t_deactivate = time.monotonic()
+        assert transition(Transition.TRANSITION_DEACTIVATE) and state() == "inactive"
+        probe.spin_for(0.5, procs)
+        after = since(t_deactivate)
+        first_zero = after.index(0.0)
+        assert first_zero <= 3, after[:10]  # at once (a few 2 V still in flight when it was asked)
+        assert set(after[first_zero:]) == {0.0}, set(after[first_zero:])
+        assert transition(Transition.TRANSITION_CLEANUP) and state() == "unconfigured"
+        probe.spin_for(0.3, procs)
+        t_clean = time.monotonic()
+        probe.spin_for(1.0, procs)
+        assert not since(t_clean), "a cleaned-up bridge still sends"
+        procs.check_alive()
+    finally:
+        codes = procs.stop()
+        node.destroy_timer(sender)
+        node.destroy_subscription(sub)
+        node.destroy_publisher(pub)
+        node.destroy_client(change)
+        node.destroy_client(get)
+    for name in procs.procs:
+        assert "Traceback" not in procs.log(name), procs.log(name)
+    assert all(c in (0, -signal.SIGINT) for c in codes.values()), codes
+
+
 # ---------------------------------------------------------------- real time: the rig
 class Rig:
     """One bridge and one fake driver in real time, and the probe as controller and operator."""

@@ -20,6 +20,7 @@
     alpha_joint: tip
     applied_voltage: driver_effort  # the observer needs the voltage held, not the one last sent
     actuation_delay_samples: 1    # a command goes out with the driver's next sample: a constant delay
+    autostart: true               # false: wait for a lifecycle manager (configure, activate)
     theta_units: counts
     theta_counts_per_rev: 4096  # SRV02 load-shaft encoder in quadrature
     theta_offset: 0.0             # [counts] reading at theta = 0 (the card resets it at start)

@@ -34,6 +34,7 @@
     alpha_joint: tip
     applied_voltage: driver_effort  # servo's effort = the voltage applied [V] (see above)
     actuation_delay_samples: 1    # a command goes out with the driver's next sample: a constant delay
+    autostart: true               # false: wait for a lifecycle manager (configure, activate)
     theta_units: rad              # the hardware interface already converts counts
     theta_sign: 1.0
     theta_offset: 0.0

@@ -16,6 +16,14 @@ watchdog (stale, non-finite, jumping), soft limits on theta and |alpha|, e-stop 
 (std_srvs/Trigger), accepted only once every latched fault's cause has cleared. Every fault is
 logged once and on /diagnostics with its cause; the safe output is 0 V.
 
+Lifecycle (a managed node, as a robot stack's lifecycle manager expects): ``configure`` checks
+that the driver publishes its state and creates the topics, timers and services; ``activate``
+starts forwarding from 0 V with a fresh safety layer (the e-stop's state kept); ``deactivate``
+sends 0 V and forwards nothing else; ``cleanup`` removes the topics; ``shutdown`` sends 0 V
+first. A bridge that is not active never forwards anything but 0 V (configured and inactive, it
+sends 0 V every period). ``autostart`` (default true) configures and activates the bridge by
+itself as soon as the driver is there, for use without a manager (``ros2 run``).
+
 Timing:
 
 - ``realtime`` (hardware): the command answering sample k goes to the driver when the driver's
@@ -38,7 +46,7 @@ import math
 import time
 from typing import Any
 
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64, Float64MultiArray
@@ -50,7 +58,7 @@ from ..core.errors import ConfigurationError
 from ..core.plant import SLFM_JOINTS
 from ..core.safety import SafetyLayer, SafetyLimits
 from ..core.sampled import NANOSECONDS
-from .diagnostics import ERROR, OK, WARN, Diagnostics, ThrottledLog, create_report_timer
+from .diagnostics import ERROR, OK, WARN, Diagnostics, ThrottledLog
 from .messages import (
     JointReader,
     JointStateMessage,
@@ -79,11 +87,18 @@ ESTOP_QOS = QoSProfile(
 LEVELS = {"ok": OK, "warn": WARN, "error": ERROR}
 
 
-class HardwareBridge(Node):
+class HardwareBridge(LifecycleNode):
     """Driver JointState -> ``measurement``; ``command`` -> safety layer -> driver command."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(kwargs.pop("node_name", "hardware_bridge"), **kwargs)
+        self.autostart = declare_bool(
+            self,
+            "autostart",
+            True,
+            "configure and activate by itself once the driver is there (false: wait for a lifecycle "
+            "manager's transitions)",
+        )
         self.timing = declare_string(
             self, "timing", "realtime", "realtime (hardware) or lockstep", TIMING_MODES
         )
@@ -143,27 +158,20 @@ class HardwareBridge(Node):
             "loop's latency); lockstep forwards each command as it arrives",
         )
         self.actuation = ActuationDelay(0 if lockstep else delay)
-        qos = loop_subscription_qos(lockstep)
-        # As the simulator's recorded topics: a late or lagging recorder loses no sample.
-        self.pub_measurement = RecordedPublisher(self, JointState, "measurement")
-        self.pub_joint_states = (
-            RecordedPublisher(self, JointState, "joint_states") if publish_joint_states else None
-        )
-        msg_type = Float64MultiArray if self.command_type == COMMAND_TYPES[0] else Float64
-        # Reliable: forward_command_controller subscribes with the system default (reliable) QoS.
-        self.pub_driver = self.create_publisher(
-            msg_type, command_topic, loop_qos(True, depth=100 if lockstep else 5)
-        )
-        self.diagnostics = Diagnostics(self, "hardware_bridge", self.timing, "hardware")
+        self.state_topic, self.command_topic = state_topic, command_topic
+        self.publish_joint_states = publish_joint_states
         self.msg_measurement = JointStateMessage((self.output_joint,))
         self.msg_joint_states = JointStateMessage(SLFM_JOINTS)
-        # Best effort in real time accepts a reliable or best-effort driver publisher.
-        self.create_subscription(JointState, state_topic, self.on_driver_state, qos)
-        self.create_subscription(JointState, "command", self.on_command, qos)
-        self.create_subscription(Bool, "estop", self.on_estop, ESTOP_QOS)
-        self.create_service(Trigger, "reset_safety", self.on_reset)
         self.log = ThrottledLog(self)
+        self.entities: list[Any] = []  # what configure created and cleanup removes
+        self.configured = self.active = False
+        self.estop_engaged = False
+        self._reset_counters()
+        if self.autostart:
+            self._autostart_timer = self.create_timer(0.2, self.autostart_step, clock=steady_clock())
+            self.autostart_step()
 
+    def _reset_counters(self) -> None:
         self.u_forwarded = 0.0  # held by the driver since the last forward
         self.forwarded = 0
         self.forwarded_this_period = False
@@ -171,14 +179,115 @@ class HardwareBridge(Node):
         self.last_sample_ns: int | None = None
         self.measurements = 0
         self.max_abs_forwarded = 0.0
+
+    # ------------------------------------------------------------ lifecycle
+    def autostart_step(self) -> None:
+        """Without a manager: configure once the driver is there, then activate."""
+        if not self.configured:
+            self.trigger_configure()
+        if self.configured and not self.active:
+            self.trigger_activate()
+        if self.active:
+            self.destroy_timer(self._autostart_timer)
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        if self.count_publishers(self.resolve_topic_name(self.state_topic)) == 0:
+            self.log.warn(
+                "configure", f"configure: no driver publishing on {self.resolve_topic_name(self.state_topic)}"
+            )
+            return TransitionCallbackReturn.FAILURE
+        self._create_entities()
+        self.configured = True
+        self.get_logger().info("configured: 0 V until activated")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        # Forwarding starts from 0 V: no command yet, whatever came before; the e-stop stays.
+        self.safety = SafetyLayer(self.limits)
+        if self.estop_engaged:
+            self.safety.set_estop(self.now_for_safety(), True)
+        self.actuation = ActuationDelay(self.actuation.delay)
+        self.active = True
+        self.forward(0.0)
+        self.get_logger().info("active: forwarding the safe command")
+        self.publish_diagnostics()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.active = False
+        self.forward(0.0)
+        self.get_logger().info("inactive: 0 V")
+        self.publish_diagnostics()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._destroy_entities()
+        self.get_logger().info("cleaned up")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.active = False
+        if self.configured:
+            self.forward(0.0)
+            self._destroy_entities()
+        return TransitionCallbackReturn.SUCCESS
+
+    def close(self) -> None:
+        """At the process's end (the runner calls it): 0 V to the driver, if it can be sent."""
+        if self.configured:
+            self.active = False
+            self.forward(0.0)
+
+    def _create_entities(self) -> None:
+        lockstep = self.timing == LOCKSTEP
+        qos = loop_subscription_qos(lockstep)
+        self._reset_counters()
+        # As the simulator's recorded topics: a late or lagging recorder loses no sample.
+        self.pub_measurement = RecordedPublisher(self, JointState, "measurement")
+        self.pub_joint_states = (
+            RecordedPublisher(self, JointState, "joint_states") if self.publish_joint_states else None
+        )
+        msg_type = Float64MultiArray if self.command_type == COMMAND_TYPES[0] else Float64
+        # Reliable: forward_command_controller subscribes with the system default (reliable) QoS.
+        self.pub_driver = self.create_publisher(
+            msg_type, self.command_topic, loop_qos(True, depth=100 if lockstep else 5)
+        )
+        self.diagnostics = Diagnostics(self, "hardware_bridge", self.timing, "hardware")
         steady = steady_clock()
-        create_report_timer(self, self.publish_diagnostics)
+        self.entities = [
+            self.pub_measurement.publisher,
+            *([self.pub_joint_states.publisher] if self.pub_joint_states else []),
+            self.pub_driver,
+            self.diagnostics.publisher,
+            # Best effort in real time accepts a reliable or best-effort driver publisher.
+            self.create_subscription(JointState, self.state_topic, self.on_driver_state, qos),
+            self.create_subscription(JointState, "command", self.on_command, qos),
+            self.create_subscription(Bool, "estop", self.on_estop, ESTOP_QOS),
+            self.create_service(Trigger, "reset_safety", self.on_reset),
+            self.create_timer(1.0, self.publish_diagnostics, clock=steady),
+        ]
         if not lockstep:
-            self.create_timer(self.dt, self.on_timer, clock=steady)
+            self.entities.append(self.create_timer(self.dt, self.on_timer, clock=steady))
         self.get_logger().info(
-            f"{self.timing}: {state_topic} -> measurement, command -> {command_topic} "
+            f"{self.timing}: {self.state_topic} -> measurement, command -> {self.command_topic} "
             f"({self.command_type}), |u| <= {self.limits.upper:g} V"
         )
+
+    def _destroy_entities(self) -> None:
+        destroy = {
+            "Publisher": self.destroy_publisher,
+            "Subscription": self.destroy_subscription,
+            "Service": self.destroy_service,
+            "Timer": self.destroy_timer,
+        }
+        for entity in self.entities:
+            kind = next(k for k in destroy if k in type(entity).__name__)
+            destroy[kind](entity)
+        self.entities = []
+        self.configured = False
+
+    def now_for_safety(self) -> float:
+        return self.now() if self.timing != LOCKSTEP else (self.last_sample_ns or 0) / NANOSECONDS
 
     # ------------------------------------------------------------ parameters
     def declare_theta_calibration(self) -> Calibration:
@@ -351,8 +460,9 @@ class HardwareBridge(Node):
         self.forward(self.safety.output(t))
 
     def on_estop(self, msg: Bool) -> None:
-        t = self.now() if self.timing != LOCKSTEP else (self.last_sample_ns or 0) / NANOSECONDS
-        self.safety.set_estop(t, bool(msg.data))
+        t = self.now_for_safety()
+        self.estop_engaged = bool(msg.data)
+        self.safety.set_estop(t, self.estop_engaged)
         if self.timing != LOCKSTEP:
             self.forward(self.safety.output(t))  # 0 V at once, not at the next tick
         elif self.handle_events():
@@ -367,15 +477,18 @@ class HardwareBridge(Node):
 
     # ------------------------------------------------------------ output
     def on_timer(self) -> None:
-        """Real time: forward the safe voltage in every period that had no command."""
-        if not self.forwarded_this_period:
+        """Real time: forward the safe voltage in every period that had no command (0 V while
+        configured but not active)."""
+        if not self.active:
+            self.forward(0.0)
+        elif not self.forwarded_this_period:
             self.forward(self.safety.output(self.now()))
         self.forwarded_this_period = False
 
     def forward(self, u: float) -> None:
-        """Send u (the safety layer's output) to the driver."""
-        if not (math.isfinite(u) and self.limits.lower <= u <= self.limits.upper):
-            u = 0.0  # the layer never gives this; the driver never gets it either
+        """Send u (the safety layer's output) to the driver; 0 V unless active."""
+        if not self.active or not (math.isfinite(u) and self.limits.lower <= u <= self.limits.upper):
+            u = 0.0  # not active, or a value the layer never gives: the driver never gets it
         if self.command_type == COMMAND_TYPES[0]:
             self.pub_driver.publish(Float64MultiArray(data=[u]))
         else:
@@ -413,7 +526,8 @@ class HardwareBridge(Node):
         message = "forwarding" if status.level == "ok" else status.message
         values = {
             "timing": self.timing,
-            "output_V": status.output,
+            "lifecycle": "active" if self.active else "inactive",
+            "output_V": status.output if self.active else 0.0,
             "voltage_limit_V": self.limits.upper,
             "max_abs_forwarded_V": self.max_abs_forwarded,
             "estop": status.estop,
