@@ -25,6 +25,7 @@ from .core.errors import ConfigurationError, DesignError
 from .core.sampled import LOCKSTEP, TIMING_MODES
 from .core.scenario import load_scenario
 from .runs.closed_loop import LAYOUTS, default_bag_name, run_closed_loop
+from .runs.discovery import keep_discovery_local
 from .runs.progress import Progress
 
 
@@ -48,6 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
     os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    print(f"{parser.prog}: {keep_discovery_local()}", file=sys.stderr)  # the nodes inherit it
     bag = None if args.no_bag else args.bag_dir / default_bag_name(args.scenario, args.controller)
     progress = None
     try:

@@ -25,6 +25,7 @@ from .core.sampled import LOCKSTEP, TIMING_MODES
 from .core.scenario import Scenario, load_scenario
 from .runs.analysis import BagRun, analyze_bag, comparison, describe, table_csv, table_text
 from .runs.closed_loop import run_closed_loop
+from .runs.discovery import keep_discovery_local
 from .runs.progress import Progress
 
 
@@ -39,6 +40,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--plots", action="store_true", help="also write the figures into --out")
     args = parser.parse_args(argv)
     os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    print(f"{parser.prog}: {keep_discovery_local()}", file=sys.stderr)  # the nodes inherit it
     try:
         scenario = load_scenario(args.scenario)
         keys = args.controllers.split(",") if args.controllers else default_controllers(scenario)

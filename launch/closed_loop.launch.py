@@ -18,6 +18,9 @@ SRV02 and its flexible link (urdf/srv02_flexible_link.urdf, joints `servo` and `
 `robot_description`, in the same namespace, so that RViz or Foxglove show the arm moving from
 `joint_states` (with `timing:=lockstep` the stamps are sim time: set RViz's use_sim_time).
 
+DDS discovery stays on this computer (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) unless the
+variable is set: `ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET ros2 launch ...` opens it to the network.
+
 With `duration:=S` (> 0) the launch ends when the run is complete: the simulator stops its
 process and the launch shuts down the rest (the recorder closes its bag). `keep_alive:=true`
 keeps every node running after the run until Ctrl-C.
@@ -26,11 +29,17 @@ keeps every node running after the run until Ctrl-C.
 from pathlib import Path
 
 from ament_index_python.packages import get_package_share_directory
-from launch.actions import DeclareLaunchArgument, EmitEvent, RegisterEventHandler
+from launch.actions import (
+    DeclareLaunchArgument,
+    EmitEvent,
+    LogInfo,
+    RegisterEventHandler,
+    SetEnvironmentVariable,
+)
 from launch.conditions import IfCondition, UnlessCondition
 from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown
-from launch.substitutions import LaunchConfiguration, PythonExpression
+from launch.substitutions import EnvironmentVariable, LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 from launch_ros.substitutions import FindPackageShare
@@ -181,6 +190,18 @@ def generate_launch_description() -> LaunchDescription:
                 "robot_state_publisher",
                 default_value="false",
                 description="also start robot_state_publisher with the SRV02 flexible-link URDF",
+            ),
+            # Discovery on this computer unless the user chose a range (runs/discovery.py).
+            SetEnvironmentVariable(
+                "ROS_AUTOMATIC_DISCOVERY_RANGE",
+                EnvironmentVariable("ROS_AUTOMATIC_DISCOVERY_RANGE", default_value="LOCALHOST"),
+            ),
+            LogInfo(
+                msg=[
+                    "discovery: ROS_AUTOMATIC_DISCOVERY_RANGE=",
+                    EnvironmentVariable("ROS_AUTOMATIC_DISCOVERY_RANGE"),
+                    " (LOCALHOST unless set; SUBNET opens it to the network)",
+                ]
             ),
             *separate,
             loop,

@@ -39,6 +39,7 @@ from rclpy.qos import ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 from ..core.errors import ConfigurationError, DesignError
+from ..runs.discovery import keep_discovery_local
 from .scheduling import (
     RealtimeSettings,
     apply_to_this_thread,
@@ -165,6 +166,7 @@ def run_nodes(
         print()
         print(doc.strip())
         return 0
+    discovery = keep_discovery_local()  # before rclpy.init, which reads it
     if not _init(argv):
         return _exit(2)
     context = rclpy.get_default_context()
@@ -175,6 +177,8 @@ def run_nodes(
     try:
         for factory in factories:
             nodes.append(factory())
+        if nodes:
+            nodes[0].get_logger().info(discovery)
         executor = loop_executor(context)
         _spin(executor, context, nodes, stop)
     except (KeyboardInterrupt, ExternalShutdownException):
