@@ -222,17 +222,21 @@ def test_realtime_commands_reach_the_driver_a_constant_delay_after_their_sample(
         node.destroy_publisher(pub)
     stamps = sorted(s for s in held if s in reported)
     stamps = stamps[next(i for i, s in enumerate(stamps) if held[s] != 0.0) + 100 :]  # past start-up
-    delays = []
+    delays, classified = [], []
+    period_ns = round(1e9 / RATE_HZ)
     for j in range(2, len(stamps)):
+        if stamps[j] - stamps[j - 2] != 2 * period_ns:
+            continue  # a sample missing around j (the probe's view lost it): j - 1 is not the previous
         u = held[stamps[j]]  # held over the period that ended at sample j
         delays.append(next((d for d in (0, 1) if sent.get(stamps[j - 1 - d]) == u), None))
+        classified.append(j)
     on_delay = delays.count(1) / len(delays)
     agree = sum(reported[s] == held[s] for s in stamps) / len(stamps)
     print(
         f"\nreal time through the bridge ({applied_voltage}): delay 1 in {100 * on_delay:.1f} % of"
         f" {len(delays)} periods; measurement effort = the voltage held in {100 * agree:.1f} %"
     )
-    early = [j + 2 for j, d in enumerate(delays) if d == 0]
+    early = [j for j, d in zip(classified, delays, strict=True) if d == 0]
     context = (
         [
             [(stamps[i] - stamps[early[0]]) // 1_000_000, held[stamps[i]], sent.get(stamps[i])]
