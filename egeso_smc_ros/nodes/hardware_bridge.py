@@ -191,10 +191,9 @@ class HardwareBridge(LifecycleNode):
             self.destroy_timer(self._autostart_timer)
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
-        if self.count_publishers(self.resolve_topic_name(self.state_topic)) == 0:
-            self.log.warn(
-                "configure", f"configure: no driver publishing on {self.resolve_topic_name(self.state_topic)}"
-            )
+        state_topic = self.resolve_topic_name(self.state_topic)
+        if self.count_publishers(state_topic) == 0:
+            self.log.warn("configure", f"configure: no driver publishing on {state_topic}")
             return TransitionCallbackReturn.FAILURE
         self._create_entities()
         self.configured = True
@@ -207,16 +206,16 @@ class HardwareBridge(LifecycleNode):
         if self.estop_engaged:
             self.safety.set_estop(self.now_for_safety(), True)
         self.actuation = ActuationDelay(self.actuation.delay)
-        self.active = True
-        self.forward(0.0)
-        self.get_logger().info("active: forwarding the safe command")
-        self.publish_diagnostics()
-        return TransitionCallbackReturn.SUCCESS
+        return self._switch(True, "active: forwarding the safe command")
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self.active = False
+        return self._switch(False, "inactive: 0 V")
+
+    def _switch(self, active: bool, message: str) -> TransitionCallbackReturn:
+        """Start or stop forwarding; 0 V goes to the driver at once either way."""
+        self.active = active
         self.forward(0.0)
-        self.get_logger().info("inactive: 0 V")
+        self.get_logger().info(message)
         self.publish_diagnostics()
         return TransitionCallbackReturn.SUCCESS
 
@@ -469,7 +468,7 @@ class HardwareBridge(LifecycleNode):
             self.publish_diagnostics()
 
     def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        t = self.now() if self.timing != LOCKSTEP else (self.last_sample_ns or 0) / NANOSECONDS
+        t = self.now_for_safety()
         response.success, response.message = self.safety.reset(t)
         self.handle_events()
         self.publish_diagnostics()
@@ -521,7 +520,7 @@ class HardwareBridge(LifecycleNode):
         return any(e.kind == "fault" for e in events)
 
     def publish_diagnostics(self) -> None:
-        t = self.now() if self.timing != LOCKSTEP else (self.last_sample_ns or 0) / NANOSECONDS
+        t = self.now_for_safety()
         status = self.safety.status(t)
         message = "forwarding" if status.level == "ok" else status.message
         values = {

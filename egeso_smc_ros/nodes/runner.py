@@ -253,7 +253,7 @@ def _schedule(nodes: list[Node]) -> RealtimeSettings:
     cpus = f", CPUs {list(settings.cpu_affinity)}" if settings.cpu_affinity else ""
     locked = ", memory locked" if settings.lock_memory else ""
     logger.info(f"loop thread: {current_scheduling()}{cpus}{locked}")
-    if any("SCHED_FIFO" in w for w in warnings):
+    if settings.priority > 0 and os.sched_getscheduler(0) != os.SCHED_FIFO:  # refused
         return RealtimeSettings(0, settings.cpu_affinity, settings.lock_memory)
     return settings
 

@@ -54,11 +54,10 @@ def apply_to_this_thread(settings: RealtimeSettings) -> list[str]:
             reason = os.strerror(ctypes.get_errno())
             warnings.append(f"locking memory refused ({reason}): memory may be paged; {HOW_TO_ALLOW}")
     if settings.priority > 0:
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(settings.priority))
-        except OSError as exc:
+        refused = set_thread_priority(0, settings.priority)  # 0: the calling thread
+        if refused:
             warnings.append(
-                f"SCHED_FIFO priority {settings.priority} refused ({exc.strerror}): normal scheduling; "
+                f"SCHED_FIFO priority {settings.priority} refused ({refused}): normal scheduling; "
                 f"{HOW_TO_ALLOW}"
             )
     return warnings
@@ -81,7 +80,8 @@ def thread_name(tid: int) -> str:
 
 
 def set_thread_priority(tid: int, priority: int) -> str | None:
-    """SCHED_FIFO ``priority`` for thread ``tid`` of this process; the OS's reason if refused."""
+    """SCHED_FIFO ``priority`` for thread ``tid`` of this process (0: the calling thread); the
+    OS's reason if refused."""
     try:
         os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
     except OSError as exc:
