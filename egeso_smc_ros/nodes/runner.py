@@ -11,7 +11,8 @@ publishers to be acknowledged, destroy the nodes, ``try_shutdown``.
 A configuration or design error, or a parameter value rclpy refuses, stops the process with one
 line naming the culprit and exit status 2 (no output was ever sent, so the actuator stays at its
 safe 0 V). A process always exits within its teardown budget of a signal, even if DDS teardown
-hangs (a thread woken by the signal itself keeps the budget).
+hangs: a thread woken by the signal itself keeps the budget, and a POSIX timer armed at the stop
+ends the process from C shortly after, should the hang hold the GIL (:mod:`.exit_timer`).
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from ..core.errors import ConfigurationError, DesignError
 from ..runs.discovery import keep_discovery_local
+from .exit_timer import arm_exit_timer
 from .scheduling import (
     RealtimeSettings,
     apply_to_this_thread,
@@ -55,6 +57,9 @@ WAKE_PERIOD = 0.1
 TEARDOWN_BUDGET = 1.5
 #: Seconds, in all, to wait for reliable publishers' last messages to be acknowledged at the end.
 ACK_BUDGET = 0.5
+#: Seconds after the budget at which the C-level exit timer ends a process whose Python no
+#: longer runs (a teardown hung holding the GIL); the Python guard, if it can, says so first.
+HARD_EXIT_GRACE = 0.25
 
 NodeFactory = Callable[..., Node]
 
@@ -104,10 +109,12 @@ def wait_for_acks(nodes: Sequence[Node], budget: float = ACK_BUDGET) -> None:
 
 
 class StopRequest:
-    """SIGINT/SIGTERM as a flag the spin loop polls, plus a guard thread that ends the process
-    ``budget`` s after the first signal whatever the main thread is doing (it is woken through
-    Python's signal wake-up fd, which the C-level handler writes even while the main thread is
-    inside the middleware). A second signal exits at once."""
+    """SIGINT/SIGTERM as a flag the spin loop polls, plus two guards that end the process
+    ``budget`` s after the first signal whatever the main thread is doing: a thread woken
+    through Python's signal wake-up fd (the C-level handler writes it even while the main thread
+    is inside the middleware), and, for a main thread stuck in C holding the GIL (where no
+    Python thread runs), a POSIX timer that calls ``_exit`` from C ``HARD_EXIT_GRACE`` s later.
+    A second signal exits at once."""
 
     def __init__(self, budget: float) -> None:
         self.signum: int | None = None
@@ -128,11 +135,13 @@ class StopRequest:
         if self.signum is not None:
             _exit(self.exit_code)
         self.signum = signum
+        arm_exit_timer(self.budget + HARD_EXIT_GRACE, self.exit_code)
 
     def request(self) -> None:
         """Stop from inside (e.g. a finished run): as a signal would, with the same budget."""
         if self.signum is None:
             self.signum = 0
+            arm_exit_timer(self.budget + HARD_EXIT_GRACE, self.exit_code)
             try:
                 self._write.send(b"\0")
             except OSError:
@@ -141,6 +150,7 @@ class StopRequest:
     def _guard(self) -> None:
         self._read.recv(1)  # blocks until the first signal (or request)
         time.sleep(self.budget)
+        print(f"[egeso_smc_ros] stopping took over {self.budget:.1f} s (DDS teardown); exiting", file=sys.stderr)
         _exit(self.exit_code)
 
 
