@@ -16,6 +16,12 @@ watchdog (stale, non-finite, jumping), soft limits on theta and |alpha|, e-stop 
 (std_srvs/Trigger), accepted only once every latched fault's cause has cleared. Every fault is
 logged once and on /diagnostics with its cause; the safe output is 0 V.
 
+One command source (``single_command_source``, default true): ``command`` is accepted from one
+publisher, the first seen after activation, told by its GID (nodes/command_source.py); another
+publisher's commands are refused, counted, logged as an error naming its node and reported on
+/diagnostics at once (ERROR). ``reset_safety`` lets a new publisher take over once the source has
+left the graph; deactivate/activate lets the next publisher take over in any case.
+
 Lifecycle (a managed node, as a robot stack's lifecycle manager expects): ``configure`` checks
 that the driver publishes its state and creates the topics, timers and services; ``activate``
 starts forwarding from 0 V with a fresh safety layer (the e-stop's state kept); ``deactivate``
@@ -58,6 +64,7 @@ from ..core.errors import ConfigurationError
 from ..core.plant import SLFM_JOINTS
 from ..core.safety import SafetyLayer, SafetyLimits
 from ..core.sampled import NANOSECONDS
+from .command_source import CommandGate
 from .diagnostics import ERROR, OK, WARN, Diagnostics, ThrottledLog
 from .messages import (
     JointReader,
@@ -158,6 +165,14 @@ class HardwareBridge(LifecycleNode):
             "loop's latency); lockstep forwards each command as it arrives",
         )
         self.actuation = ActuationDelay(0 if lockstep else delay)
+        self.single_command_source = declare_bool(
+            self,
+            "single_command_source",
+            True,
+            "accept command from one publisher only, the first seen after activation (told by its "
+            "GID); the others' commands are refused, logged and counted on /diagnostics",
+        )
+        self.command_gate: CommandGate | None = None
         self.state_topic, self.command_topic = state_topic, command_topic
         self.publish_joint_states = publish_joint_states
         self.msg_measurement = JointStateMessage((self.output_joint,))
@@ -206,6 +221,8 @@ class HardwareBridge(LifecycleNode):
         if self.estop_engaged:
             self.safety.set_estop(self.now_for_safety(), True)
         self.actuation = ActuationDelay(self.actuation.delay)
+        if self.command_gate is not None:
+            self.command_gate.release(only_if_gone=False)  # the first publisher from now on
         return self._switch(True, "active: forwarding the safe command")
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -237,6 +254,12 @@ class HardwareBridge(LifecycleNode):
             self.active = False
             self.forward(0.0)
 
+    def destroy_node(self) -> None:
+        if self.command_gate is not None:
+            self.command_gate.destroy()  # it holds the node: before the node goes
+            self.command_gate = None
+        super().destroy_node()
+
     def _create_entities(self) -> None:
         lockstep = self.timing == LOCKSTEP
         qos = loop_subscription_qos(lockstep)
@@ -260,7 +283,7 @@ class HardwareBridge(LifecycleNode):
             self.diagnostics.publisher,
             # Best effort in real time accepts a reliable or best-effort driver publisher.
             self.create_subscription(JointState, self.state_topic, self.on_driver_state, qos),
-            self.create_subscription(JointState, "command", self.on_command, qos),
+            self._command_subscription(qos),
             self.create_subscription(Bool, "estop", self.on_estop, ESTOP_QOS),
             self.create_service(Trigger, "reset_safety", self.on_reset),
             self.create_timer(1.0, self.publish_diagnostics, clock=steady),
@@ -272,7 +295,18 @@ class HardwareBridge(LifecycleNode):
             f"({self.command_type}), |u| <= {self.limits.upper:g} V"
         )
 
+    def _command_subscription(self, qos: Any) -> Any:
+        if not self.single_command_source:
+            return self.create_subscription(JointState, "command", self.on_command, qos, raw=True)
+        self.command_gate = CommandGate(
+            self, JointState, "command", self.on_command, qos, self.publish_diagnostics
+        )
+        return self.command_gate.subscription
+
     def _destroy_entities(self) -> None:
+        if self.command_gate is not None:
+            self.command_gate.destroy()
+            self.command_gate = None
         destroy = {
             "Publisher": self.destroy_publisher,
             "Subscription": self.destroy_subscription,
@@ -397,6 +431,8 @@ class HardwareBridge(LifecycleNode):
         # The voltage the driver held over the period that ended at this sample: read before the
         # pending command goes out, which the driver applies from now on.
         applied = self.voltage_applied(msg) if math.isfinite(theta) else 0.0
+        if self.command_gate is not None:
+            self.command_gate.poll()  # a command announced before it could be taken
         due = self.actuation.on_sample(ns)
         if due is not None:
             # The driver's deadline first: the command due with this sample, judged by the safety
@@ -439,21 +475,22 @@ class HardwareBridge(LifecycleNode):
         # driver's tick but before its sample arrives here is counted one period early.
         return self.u_forwarded
 
-    def on_command(self, msg: JointState) -> None:
+    def on_command(self, data: bytes) -> None:
         try:
+            msg = self.command_reader.decode(data)
             u = self.command_reader.read_one(msg, "effort", require_finite=False)
         except ValueError as exc:
             self.log.warn("command", f"command: dropped ({exc})")
             return
         if self.timing == LOCKSTEP:
-            ns = stamp_ns(msg.header.stamp)
+            ns = msg.stamp_ns
             if self.last_command_ns is not None and ns <= self.last_command_ns:
                 return  # an answer to a re-sent sample: the driver already stepped on it
             self.last_command_ns = ns
             t = ns / NANOSECONDS
         else:
             t = self.now()
-            if not self.actuation.on_command(stamp_ns(msg.header.stamp), t, u):
+            if not self.actuation.on_command(msg.stamp_ns, t, u):
                 return  # held until its sample is due
         self.safety.on_command(t, u)
         self.forward(self.safety.output(t))
@@ -470,6 +507,8 @@ class HardwareBridge(LifecycleNode):
     def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         t = self.now_for_safety()
         response.success, response.message = self.safety.reset(t)
+        if self.command_gate is not None:
+            response.message += f"; {self.command_gate.release(only_if_gone=True)}"
         self.handle_events()
         self.publish_diagnostics()
         return response
@@ -478,6 +517,8 @@ class HardwareBridge(LifecycleNode):
     def on_timer(self) -> None:
         """Real time: forward the safe voltage in every period that had no command (0 V while
         configured but not active)."""
+        if self.command_gate is not None:
+            self.command_gate.poll()
         if not self.active:
             self.forward(0.0)
         elif not self.forwarded_this_period:
@@ -522,7 +563,10 @@ class HardwareBridge(LifecycleNode):
     def publish_diagnostics(self) -> None:
         t = self.now_for_safety()
         status = self.safety.status(t)
-        message = "forwarding" if status.level == "ok" else status.message
+        level, message = LEVELS[status.level], "forwarding" if status.level == "ok" else status.message
+        alarm = self.command_gate.alarm() if self.command_gate is not None else None
+        if alarm is not None:
+            level, message = ERROR, alarm if status.level == "ok" else f"{alarm}; {message}"
         values = {
             "timing": self.timing,
             "lifecycle": "active" if self.active else "inactive",
@@ -542,9 +586,10 @@ class HardwareBridge(LifecycleNode):
             "measurements": self.measurements,
             "dropped_messages": sum(self.log.counts.values()),
             **published_counts(*(p for p in (self.pub_measurement, self.pub_joint_states) if p is not None)),
+            **(self.command_gate.values() if self.command_gate is not None else {}),
             **{f"faults {key}": n for key, n in sorted(status.fault_counts.items())},
         }
-        self.diagnostics.publish(LEVELS[status.level], message, values, self.last_sample_ns or None)
+        self.diagnostics.publish(level, message, values, self.last_sample_ns or None)
 
 
 def main(args: list[str] | None = None) -> int:

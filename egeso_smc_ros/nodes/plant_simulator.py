@@ -26,6 +26,7 @@ from ..core.plant import SLFM_JOINTS, SLFM_STATE_NAMES, default_output_joint
 from ..core.safety import SafetyLayer, SafetyLimits
 from ..core.sampled import LockstepInputs, PeriodClock, SampledPlant, period_ns, stamp_seconds
 from ..core.sensor import Sensor
+from .command_source import CommandGate
 from .diagnostics import (
     ERROR,
     OK,
@@ -161,7 +162,20 @@ class PlantSimulator(Node):
         if self.pub_clock is not None:
             self.recorded_publishers.append(self.pub_clock)
         # Raw: the bytes are decoded here (messages.py says why).
-        self.create_subscription(JointState, "command", self.on_command, qos, raw=True)
+        single_source = declare_bool(
+            self,
+            "single_command_source",
+            True,
+            "accept command from one publisher only, the first seen (told by its GID); the others' "
+            "commands are refused, logged and counted on /diagnostics",
+        )
+        self.command_gate = (
+            CommandGate(self, JointState, "command", self.on_command, qos, self.publish_diagnostics)
+            if single_source
+            else None
+        )
+        if self.command_gate is None:
+            self.create_subscription(JointState, "command", self.on_command, qos, raw=True)
         self.create_subscription(JointState, "disturbance", self.on_disturbance, qos, raw=True)
         self.log = ThrottledLog(self)
         # The one safety layer (core/safety.py, as in the hardware bridge): the scenario's
@@ -332,6 +346,8 @@ class PlantSimulator(Node):
             self.start_run()
             self.publish_sample()
             return
+        if self.command_gate is not None:
+            self.command_gate.poll()  # a command announced before it could be taken
         waited = time.perf_counter() - self.sample_wall
         if waited > self.lockstep_timeout:
             self.timeouts += 1
@@ -370,6 +386,8 @@ class PlantSimulator(Node):
         # The physics never waits: periods without a tick are integrated all the same (with the
         # held command) and counted as missed.
         periods = 0 if self.finished else self.period_clock.periods(now)
+        if periods and self.command_gate is not None:
+            self.command_gate.poll()  # a command announced before it could be taken
         if periods == 0:
             return  # done, or an early wake-up
         # No command for command_timeout: the safety layer holds 0 V (said once in the log).
@@ -385,6 +403,11 @@ class PlantSimulator(Node):
             if self.finished:
                 return
         self.publish_sample()
+
+    def destroy_node(self) -> None:
+        if self.command_gate is not None:
+            self.command_gate.destroy()  # it holds the node: before the node goes
+        super().destroy_node()
 
     # ------------------------------------------------------------ diagnostics
     def log_safety_events(self) -> None:
@@ -406,6 +429,9 @@ class PlantSimulator(Node):
                 "command timeout: holding 0 V" if holding_zero else "finished" if self.finished else "running"
             )
         )
+        alarm = self.command_gate.alarm() if self.command_gate is not None else None
+        if alarm is not None:
+            level, message = ERROR, f"{alarm}; {message}"
         values = {
             "scenario": self.scenario.name,
             "timing": self.timing,
@@ -423,6 +449,7 @@ class PlantSimulator(Node):
             "started": self.started,
             "finished": self.finished,
             "run_wall_s": (self.run_end if self.finished else time.perf_counter()) - self.run_start,
+            **(self.command_gate.values() if self.command_gate is not None else {}),
         }
         self.diagnostics.publish(level, message, values, self.sample_ns)
 

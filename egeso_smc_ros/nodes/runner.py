@@ -150,7 +150,9 @@ class StopRequest:
     def _guard(self) -> None:
         self._read.recv(1)  # blocks until the first signal (or request)
         time.sleep(self.budget)
-        print(f"[egeso_smc_ros] stopping took over {self.budget:.1f} s (DDS teardown); exiting", file=sys.stderr)
+        print(
+            f"[egeso_smc_ros] stopping took over {self.budget:.1f} s (DDS teardown); exiting", file=sys.stderr
+        )
         _exit(self.exit_code)
 
 

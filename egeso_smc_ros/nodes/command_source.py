@@ -1,0 +1,355 @@
+"""One command source: which publisher of ``command`` may move the arm, told by its GID.
+
+Anything in the DDS domain can publish ``command``; two controllers started by mistake would both
+drive the motor, sample by sample. The hardware bridge and the plant simulator therefore accept
+``command`` from one publisher only: the first one seen after activation (or start), identified by
+its publisher GID. Every other publisher's commands are refused and counted; the node names it
+(from the ROS graph) in its log and on /diagnostics.
+
+Why this module takes messages through rcl itself: rclpy 7.1.6 (Jazzy) gives a subscription
+callback no publisher GID (its MessageInfo has timestamps and sequence numbers only; ros2/rclpy
+issue 1465), and the EventsExecutor gives no message info at all. :class:`SourceTaggedSubscription`
+therefore holds two subscriptions on the topic: an rcl subscription no executor knows of, taken
+here with ``rcl_take_serialized_message``, whose ``rmw_message_info_t`` carries the GID, and an
+ordinary raw rclpy subscription that serves only as the doorbell (its callback takes what the
+first one holds). A message the doorbell announced before the first subscription had it is taken
+at the next doorbell or :meth:`~SourceTaggedSubscription.poll`. The GID is the one the ROS graph
+lists for the publisher (``get_publishers_info_by_topic``), so the two can be matched by name.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import os
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any
+
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from rclpy.type_support import check_is_valid_msg_type
+
+#: Bytes of a GID that identify an endpoint (RMW_GID_STORAGE_SIZE in Jazzy).
+GID_SIZE = 16
+RCL_RET_OK = 0
+#: What the graph says for a node it has not yet matched to its endpoints.
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
+#: [s] how long a new publisher's announcement waits for the graph to know its node's name.
+NAME_WAIT = 0.5
+#: [s] the graph is asked again at most this often while a name is unknown.
+NAME_LOOKUP_PERIOD = 0.02
+
+
+class Admission(Enum):
+    """What :meth:`CommandSource.admit` decided about one message."""
+
+    TAKEN = "taken"  # the first publisher since release: it is the source from now on
+    ACCEPTED = "accepted"  # from the source
+    REFUSED_NEW = "refused_new"  # another publisher, the first time it is seen
+    REFUSED = "refused"  # another publisher, seen before
+
+
+@dataclass
+class CommandSource:
+    """The one publisher whose commands count: the first seen since :meth:`release`.
+
+    Attributes
+    ----------
+    owner
+        GID of the accepted publisher, or None before the first command.
+    refused
+        Commands refused so far, by publisher GID (kept across releases: the run's account).
+    """
+
+    owner: bytes | None = None
+    refused: dict[bytes, int] = field(default_factory=dict)
+
+    def admit(self, gid: bytes) -> Admission:
+        if self.owner is None:
+            self.owner = gid
+            return Admission.TAKEN
+        if gid == self.owner:
+            return Admission.ACCEPTED
+        first = gid not in self.refused
+        self.refused[gid] = self.refused.get(gid, 0) + 1
+        return Admission.REFUSED_NEW if first else Admission.REFUSED
+
+    def release(self) -> None:
+        """Let the next publisher seen take over."""
+        self.owner = None
+
+    @property
+    def refused_total(self) -> int:
+        return sum(self.refused.values())
+
+
+def publisher_names(node: Node, topic: str) -> dict[bytes, str]:
+    """The publishers of ``topic`` (resolved in the node's namespace) by GID: the node's full
+    name as the graph knows it."""
+    names = {}
+    for info in node.get_publishers_info_by_topic(node.resolve_topic_name(topic)):
+        if UNKNOWN_NODE in info.node_name:
+            continue  # an endpoint whose node the graph has not matched yet
+        namespace = info.node_namespace.rstrip("/")
+        names[bytes(info.endpoint_gid[:GID_SIZE])] = f"{namespace}/{info.node_name}"
+    return names
+
+
+# ---------------------------------------------------------------- rcl through ctypes
+class _Allocator(ctypes.Structure):
+    _fields_ = [
+        ("allocate", ctypes.c_void_p),
+        ("deallocate", ctypes.c_void_p),
+        ("reallocate", ctypes.c_void_p),
+        ("zero_allocate", ctypes.c_void_p),
+        ("state", ctypes.c_void_p),
+    ]
+
+
+class _SerializedMessage(ctypes.Structure):
+    """rcutils_uint8_array_t (rmw_serialized_message_t)."""
+
+    _fields_ = [
+        ("buffer", ctypes.POINTER(ctypes.c_uint8)),
+        ("buffer_length", ctypes.c_size_t),
+        ("buffer_capacity", ctypes.c_size_t),
+        ("allocator", _Allocator),
+    ]
+
+
+class _Gid(ctypes.Structure):
+    _fields_ = [("implementation_identifier", ctypes.c_char_p), ("data", ctypes.c_uint8 * GID_SIZE)]
+
+
+class _MessageInfo(ctypes.Structure):
+    """rmw_message_info_t of Jazzy."""
+
+    _fields_ = [
+        ("source_timestamp", ctypes.c_int64),
+        ("received_timestamp", ctypes.c_int64),
+        ("publication_sequence_number", ctypes.c_uint64),
+        ("reception_sequence_number", ctypes.c_uint64),
+        ("publisher_gid", _Gid),
+        ("from_intra_process", ctypes.c_bool),
+    ]
+
+
+class _Rcl:
+    """The three C functions needed, from the rcl and rcutils rclpy itself loaded."""
+
+    def __init__(self) -> None:
+        rcl = _load("rcl")
+        rcutils = _load("rcutils")
+        self.take = rcl.rcl_take_serialized_message
+        self.take.argtypes = [
+            ctypes.c_void_p,
+            ctypes.POINTER(_SerializedMessage),
+            ctypes.POINTER(_MessageInfo),
+            ctypes.c_void_p,
+        ]
+        self.take.restype = ctypes.c_int
+        rcutils.rcutils_get_default_allocator.restype = _Allocator
+        self.default_allocator = rcutils.rcutils_get_default_allocator
+        self.array_init = rcutils.rcutils_uint8_array_init
+        self.array_init.argtypes = [
+            ctypes.POINTER(_SerializedMessage),
+            ctypes.c_size_t,
+            ctypes.POINTER(_Allocator),
+        ]
+        self.array_fini = rcutils.rcutils_uint8_array_fini
+        self.array_fini.argtypes = [ctypes.POINTER(_SerializedMessage)]
+
+
+def _load(name: str) -> ctypes.CDLL:
+    """lib<name>.so as the process already has it (rclpy loaded it), else from the ROS lib dirs."""
+    try:
+        return ctypes.CDLL(f"lib{name}.so", mode=os.RTLD_NOLOAD)
+    except OSError:
+        pass
+    dirs = [os.path.join(sys.prefix, "lib")]
+    dirs += [os.path.join(p, "lib") for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    for folder in dirs:
+        path = os.path.join(folder, f"lib{name}.so")
+        if os.path.exists(path):
+            return ctypes.CDLL(path)
+    return ctypes.CDLL(f"lib{name}.so")
+
+
+_rcl: _Rcl | None = None
+
+
+def _bindings() -> _Rcl:
+    global _rcl
+    if _rcl is None:
+        _rcl = _Rcl()
+    return _rcl
+
+
+class SourceTaggedSubscription:
+    """A raw subscription whose callback gets each message's serialized bytes *and* the GID of
+    the publisher that sent it: ``callback(data, gid)``.
+
+    ``subscription`` is the doorbell (an ordinary rclpy subscription, to be destroyed with the
+    node's other entities); :meth:`destroy` releases the tagged one.
+    """
+
+    def __init__(
+        self,
+        node: Node,
+        msg_type: Any,
+        topic: str,
+        callback: Callable[[bytes, bytes], None],
+        qos: QoSProfile,
+        capacity: int = 512,
+    ) -> None:
+        self._c = _bindings()
+        self.callback = callback
+        check_is_valid_msg_type(msg_type)  # imports the type support
+        with node.handle:
+            self._tagged = _rclpy.Subscription(node.handle, msg_type, topic, qos.get_c_qos_profile())
+        self._pointer = self._tagged.pointer
+        self._buffer = _SerializedMessage()
+        allocator = self._c.default_allocator()
+        if self._c.array_init(ctypes.byref(self._buffer), capacity, ctypes.byref(allocator)) != RCL_RET_OK:
+            raise MemoryError("cannot allocate the serialized-message buffer")
+        self._info = _MessageInfo()
+        #: Messages the doorbell announced that the tagged subscription did not yet hold.
+        self.owed = 0
+        #: Doorbells that found nothing to take (the message was taken at a later poll).
+        self.deferred = 0
+        self.subscription = node.create_subscription(msg_type, topic, self._on_doorbell, qos, raw=True)
+
+    def _on_doorbell(self, _data: bytes) -> None:
+        self.owed += 1
+        if not self.poll():
+            self.deferred += 1
+
+    def poll(self) -> int:
+        """Hand every message the tagged subscription holds to the callback; how many."""
+        taken = 0
+        while self._pointer is not None:
+            if self._c.take(self._pointer, ctypes.byref(self._buffer), ctypes.byref(self._info), None):
+                break  # RCL_RET_SUBSCRIPTION_TAKE_FAILED: nothing (more) there
+            taken += 1
+            data = ctypes.string_at(self._buffer.buffer, self._buffer.buffer_length)
+            self.callback(data, bytes(self._info.publisher_gid.data))
+        self.owed = max(0, self.owed - taken)
+        return taken
+
+    def destroy(self) -> None:
+        if self._pointer is None:
+            return
+        self._pointer = None
+        self._tagged.destroy_when_not_in_use()
+        self._c.array_fini(ctypes.byref(self._buffer))
+
+
+class CommandGate:
+    """``command`` for a node that moves the arm: the tagged subscription, the source policy, the
+    names, the log lines and the /diagnostics account, in one place for the bridge and the
+    simulator.
+
+    ``callback(data)`` gets the serialized bytes of each accepted command; ``on_refused_source()``
+    is called when a publisher is refused for the first time (the node reports at once). A new
+    publisher is announced (log, report) once the graph knows its node's name, or after
+    ``NAME_WAIT`` s by its GID: its first message can come before the graph has matched it.
+    """
+
+    def __init__(
+        self,
+        node: Node,
+        msg_type: Any,
+        topic: str,
+        callback: Callable[[bytes], None],
+        qos: QoSProfile,
+        on_refused_source: Callable[[], None],
+    ) -> None:
+        self.node, self.topic = node, topic
+        self.callback, self.on_refused_source = callback, on_refused_source
+        self.source = CommandSource()
+        self._names: dict[bytes, str] = {}
+        self._looked_up = -math.inf
+        self._unannounced: dict[bytes, tuple[Admission, float]] = {}
+        self._refused_reported = 0
+        self.tagged = SourceTaggedSubscription(node, msg_type, topic, self._on_message, qos)
+        self.subscription = self.tagged.subscription
+
+    def _on_message(self, data: bytes, gid: bytes) -> None:
+        admission = self.source.admit(gid)
+        if admission is Admission.ACCEPTED or admission is Admission.TAKEN:
+            self.callback(data)
+        if admission is Admission.TAKEN or admission is Admission.REFUSED_NEW:
+            self._unannounced[gid] = (admission, time.monotonic())
+        if self._unannounced and gid in self._unannounced:
+            self._announce(gid)
+
+    def _announce(self, gid: bytes) -> None:
+        admission, since = self._unannounced[gid]
+        if self.known_name(gid) is None and time.monotonic() - since < NAME_WAIT:
+            return  # at one of its next messages
+        del self._unannounced[gid]
+        if admission is Admission.TAKEN:
+            self.node.get_logger().info(f"command source: {self.name(gid)} (other publishers are refused)")
+            return
+        self.node.get_logger().error(
+            f"command from {self.name(gid)} refused: {self.name(self.source.owner)} is the command "
+            "source (reset_safety or deactivate/activate lets another take over once it is gone)"
+        )
+        self.on_refused_source()
+
+    def known_name(self, gid: bytes) -> str | None:
+        """The publisher's node as the graph names it; None while the graph does not know it."""
+        if gid not in self._names and time.monotonic() - self._looked_up >= NAME_LOOKUP_PERIOD:
+            self._looked_up = time.monotonic()
+            self._names.update(publisher_names(self.node, self.topic))
+        return self._names.get(gid)
+
+    def name(self, gid: bytes | None) -> str:
+        """The publisher's node name, else ``gid <hex>``."""
+        if gid is None:
+            return "none"
+        return self.known_name(gid) or f"gid {gid.hex()}"
+
+    def poll(self) -> None:
+        """Take what the doorbell announced too early (called once a period)."""
+        if self.tagged.owed:
+            self.tagged.poll()
+
+    def owner_present(self) -> bool:
+        return self.source.owner in publisher_names(self.node, self.topic)
+
+    def release(self, only_if_gone: bool) -> str:
+        """Let the next publisher take over (``only_if_gone``: once the source left the graph);
+        what happened, in words."""
+        owner = self.source.owner
+        if owner is None:
+            return "no command source yet"
+        if only_if_gone and self.owner_present():
+            return f"command source {self.name(owner)} kept (still publishing)"
+        self.source.release()
+        return f"command source {self.name(owner)} released: the next publisher takes over"
+
+    def alarm(self) -> str | None:
+        """A one-line ERROR message while commands were refused since the last report."""
+        refused = self.source.refused_total
+        if refused == self._refused_reported:
+            return None
+        self._refused_reported = refused
+        names = ", ".join(self.name(g) for g in self.source.refused)
+        return f"refused commands from {names} (source {self.name(self.source.owner)})"
+
+    def values(self) -> dict[str, Any]:
+        return {
+            "command_source": self.name(self.source.owner),
+            "refused_commands": self.source.refused_total,
+            "refused_sources": ", ".join(self.name(g) for g in self.source.refused),
+            "commands_taken_late": self.tagged.deferred,
+        }
+
+    def destroy(self) -> None:
+        self.tagged.destroy()

@@ -1,0 +1,276 @@
+"""One command source: the policy, the GID-tagged take, and the bridge and the simulator with two
+controllers publishing different voltages.
+
+Truths: the ROS graph (the GID each publisher has there, its node's name), what the fake driver
+holds and what the simulator applies (the effort of its ``measurement``), the /diagnostics the
+nodes publish, and the log lines.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("rclpy")
+
+from ros_harness import Probe, Processes, params_file, probe_node
+
+from egeso_smc_ros.nodes.command_source import Admission, CommandSource
+
+A, B, C = b"a" * 16, b"b" * 16, b"c" * 16
+U_FIRST, U_SECOND = 0.02, -0.03  # [V]: the two controllers' voltages, small (the arm hardly moves)
+
+
+# ---------------------------------------------------------------- the policy
+def test_the_first_publisher_is_the_source_and_the_others_are_refused_and_counted() -> None:
+    source = CommandSource()
+    assert source.admit(A) is Admission.TAKEN
+    assert source.admit(A) is Admission.ACCEPTED
+    assert source.admit(B) is Admission.REFUSED_NEW
+    assert source.admit(B) is Admission.REFUSED
+    assert source.admit(C) is Admission.REFUSED_NEW
+    assert source.admit(A) is Admission.ACCEPTED
+    assert source.owner == A and source.refused == {B: 2, C: 1} and source.refused_total == 3
+    source.release()
+    assert source.admit(B) is Admission.TAKEN  # the next one seen takes over
+    assert source.admit(A) is Admission.REFUSED_NEW
+    assert source.refused_total == 4  # the run's account survives a release
+
+
+# ---------------------------------------------------------------- the tagged take, in one process
+@pytest.mark.ros
+def test_each_message_comes_with_the_gid_the_graph_lists_for_its_publisher(ros_domain: int) -> None:
+    import rclpy
+    from rclpy.qos import QoSProfile
+    from sensor_msgs.msg import JointState
+
+    from egeso_smc_ros.nodes.command_source import SourceTaggedSubscription, publisher_names
+    from egeso_smc_ros.nodes.messages import JointReader, joint_state
+    from egeso_smc_ros.nodes.runner import loop_executor
+
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx, args=[])
+    try:
+        reader = rclpy.create_node("reader", context=ctx, start_parameter_services=False)
+        first = rclpy.create_node("first", namespace="/arm", context=ctx, start_parameter_services=False)
+        second = rclpy.create_node("second", context=ctx, start_parameter_services=False)
+        qos = QoSProfile(depth=100)
+        got: list[tuple[float, bytes]] = []
+        decode = JointReader(("motor",))
+        tagged = SourceTaggedSubscription(
+            reader,
+            JointState,
+            "/arm/command",
+            lambda data, gid: got.append((decode.read_one(decode.decode(data), "effort"), gid)),
+            qos,
+        )
+        publishers = {
+            "/arm/first": first.create_publisher(JointState, "/arm/command", qos),
+            "/second": second.create_publisher(JointState, "/arm/command", qos),
+        }
+        executor = loop_executor(ctx)
+        executor.add_node(reader)
+        end = time.monotonic() + 10.0
+        while reader.count_publishers("/arm/command") < 2 or tagged.subscription.get_publisher_count() < 2:
+            assert time.monotonic() < end, "publishers not discovered"
+            executor.spin_once(timeout_sec=0.01)
+        sent = []
+        for i in range(200):
+            name = "/arm/first" if i % 3 else "/second"
+            u = float(i)
+            publishers[name].publish(joint_state(i + 1, ("motor",), effort=(u,)))
+            sent.append((u, name))
+            executor.spin_once(timeout_sec=0.01)
+        while len(got) < len(sent) and time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.01)
+            tagged.poll()
+        names = publisher_names(reader, "/arm/command")
+        assert sorted(names.values()) == ["/arm/first", "/second"]
+        assert [(u, names[gid]) for u, gid in got] == sent
+        tagged.destroy()
+        executor.shutdown(timeout_sec=1.0)
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+# ---------------------------------------------------------------- two controllers, real time
+@pytest.fixture(scope="module")
+def probe(ros_domain: int) -> Iterator[Probe]:
+    with probe_node("source_probe") as p:
+        p.step = 0.005
+        yield p
+
+
+class TwoControllers:
+    """Two nodes of the probe's context, ``controller`` and ``controller_2``, each answering every
+    ``measurement`` of namespace ``ns`` with its own constant voltage once switched on."""
+
+    def __init__(self, probe: Probe, ns: str) -> None:
+        import rclpy
+        from sensor_msgs.msg import JointState
+
+        from egeso_smc_ros.nodes.messages import joint_state, stamp_ns
+        from egeso_smc_ros.nodes.qos import loop_qos
+
+        self.probe, self.ns = probe, ns
+        self.nodes = {
+            name: rclpy.create_node(name, context=probe.ctx, start_parameter_services=False)
+            for name in ("controller", "controller_2")
+        }
+        self.publishers = {
+            name: node.create_publisher(JointState, f"{ns}/command", loop_qos(True, depth=100))
+            for name, node in self.nodes.items()
+        }
+        self.voltage = {"controller": U_FIRST, "controller_2": U_SECOND}
+        self.on: set[str] = set()
+
+        def answer(msg: JointState) -> None:
+            for name in sorted(self.on):
+                self.publishers[name].publish(
+                    joint_state(stamp_ns(msg.header.stamp), ("motor",), effort=(self.voltage[name],))
+                )
+
+        self.subscription = probe.node.create_subscription(
+            JointState, f"{ns}/measurement", answer, loop_qos(True, depth=100)
+        )
+
+    def leave(self, name: str) -> None:
+        """The controller stops and its node leaves the graph."""
+        self.on.discard(name)
+        node = self.nodes.pop(name)
+        node.destroy_publisher(self.publishers.pop(name))
+        node.destroy_node()
+
+    def close(self) -> None:
+        self.probe.node.destroy_subscription(self.subscription)
+        for name in list(self.nodes):
+            self.leave(name)
+
+
+def refusal_reported(probe: Probe, role: str, since: float) -> dict[str, str] | None:
+    for status in probe.statuses(role, since):
+        if status.level == 2 and "refused commands from /controller_2" in status.message:
+            return status.values
+    return None
+
+
+@pytest.mark.slow
+@pytest.mark.ros
+def test_the_bridge_forwards_only_the_first_controller_until_it_leaves_and_a_reset(
+    probe: Probe, tmp_path: Path
+) -> None:
+    from std_srvs.srv import Trigger
+
+    ns = "/two_sources"
+    common = {"timing": "realtime", "rate_hz": 500.0, "theta_units": "rad"}
+    bridge = {**common, "measurement_timeout": 1.0, "command_timeout": 1.0}
+    extra = params_file(tmp_path, "two.yaml", {"hardware_bridge": bridge, "fake_driver": common})
+    args = ["--params-file", str(extra), "-r", f"__ns:={ns}"]
+    held: list[float] = []  # the voltage the driver held over each period, in order
+    node = probe.node
+    from sensor_msgs.msg import JointState
+
+    from egeso_smc_ros.nodes.qos import loop_qos
+
+    driver = node.create_subscription(
+        JointState, f"{ns}/driver/joint_states", lambda m: held.append(m.effort[0]), loop_qos(True, depth=100)
+    )
+    reset = node.create_client(Trigger, f"{ns}/reset_safety")
+    controllers = TwoControllers(probe, ns)
+    procs = Processes(tmp_path)
+    try:
+        procs.start_node("hardware_bridge", args)
+        procs.start_node("fake_driver", args)
+        controllers.on.add("controller")
+        probe.spin_until(lambda: held.count(U_FIRST) > 200, 60.0, "the first controller's voltage", procs)
+        both = time.monotonic()
+        mark = len(held)
+        controllers.on.add("controller_2")
+        values = probe.spin_until(
+            lambda: refusal_reported(probe, "hardware_bridge", both),
+            10.0,
+            "the refusal on /diagnostics",
+            procs,
+        )
+        probe.spin_for(1.5, procs)
+        with_both = held[mark:]
+        assert with_both.count(U_FIRST) > 300, "the accepted source was disturbed"
+        assert U_SECOND not in with_both, "the second controller's voltage reached the driver"
+        assert values["command_source"] == "/controller" and values["refused_sources"] == "/controller_2"
+        latest = probe.latest("hardware_bridge")
+        assert int(latest["refused_commands"]) > 300  # every answer of the second one, counted
+        log = procs.log("hardware_bridge")
+        assert "command from /controller_2 refused: /controller is the command source" in log
+        # While the source still publishes, a reset keeps it.
+        answer = probe.call(reset, Trigger.Request())
+        assert "command source /controller kept (still publishing)" in answer.message
+        # The source leaves the graph: a reset lets the second one take over.
+        controllers.leave("controller")
+        probe.spin_until(
+            lambda: node.count_publishers(f"{ns}/command") == 1, 10.0, "the first controller gone", procs
+        )
+        probe.spin_for(0.3, procs)
+        answer = probe.call(reset, Trigger.Request())
+        assert "command source /controller released" in answer.message, answer.message
+        mark = len(held)
+        probe.spin_until(lambda: held[mark:].count(U_SECOND) > 100, 10.0, "the second controller", procs)
+        assert U_FIRST not in held[mark + 5 :]
+        probe.spin_until(
+            lambda: probe.latest("hardware_bridge")["command_source"] == "/controller_2", 3.0, "report", procs
+        )
+        procs.check_alive()
+    finally:
+        procs.stop()
+        controllers.close()
+        node.destroy_subscription(driver)
+        node.destroy_client(reset)
+    for name in procs.procs:
+        procs.no_traceback(name)
+
+
+@pytest.mark.slow
+@pytest.mark.ros
+def test_the_simulator_in_real_time_applies_only_the_first_controller(probe: Probe, tmp_path: Path) -> None:
+    from sensor_msgs.msg import JointState
+
+    from egeso_smc_ros.nodes.qos import loop_qos
+
+    ns = "/sim_sources"
+    simulator = {"scenario": "slfm", "timing": "realtime", "rate_hz": 500.0, "wait_for_peers": False}
+    simulator["use_disturbance_topic"] = False
+    extra = params_file(tmp_path, "sim.yaml", {"plant_simulator": {**simulator, "command_timeout": 1.0}})
+    args = ["--params-file", str(extra), "-r", f"__ns:={ns}"]
+    applied: list[float] = []  # the effort of each measurement: the voltage held over its period
+    node = probe.node
+    sub = node.create_subscription(
+        JointState, f"{ns}/measurement", lambda m: applied.append(m.effort[0]), loop_qos(True, depth=100)
+    )
+    controllers = TwoControllers(probe, ns)
+    procs = Processes(tmp_path)
+    try:
+        procs.start_node("plant_simulator", args)
+        controllers.on.add("controller")
+        probe.spin_until(lambda: applied.count(U_FIRST) > 200, 60.0, "the first controller's voltage", procs)
+        both = time.monotonic()
+        mark = len(applied)
+        controllers.on.add("controller_2")
+        values = probe.spin_until(
+            lambda: refusal_reported(probe, "plant_simulator", both),
+            10.0,
+            "the refusal on /diagnostics",
+            procs,
+        )
+        probe.spin_for(1.0, procs)
+        assert applied[mark:].count(U_FIRST) > 200, "the accepted source was disturbed"
+        assert U_SECOND not in applied[mark:], "the second controller's voltage was applied"
+        assert values["command_source"] == "/controller"
+        assert "command from /controller_2 refused" in procs.log("plant_simulator")
+        procs.check_alive()
+    finally:
+        procs.stop()
+        controllers.close()
+        node.destroy_subscription(sub)
+    procs.no_traceback("plant_simulator")
