@@ -29,6 +29,7 @@ from .plant import InternalDisturbance, LinearPlant, Saturation, preset
 from .profiles import profile_from_dict
 from .simulation import SIMULATION_MODES, ClosedLoop
 from .surface import SlidingSurface, explicit_surface, output_surface
+from .uncertainty import Uncertainty, parse_uncertainty
 from .zeros import disturbance_order
 
 CONTROLLER_TYPES = ("gesobc", "egesobc", "lesosmc", "proposed")
@@ -44,6 +45,7 @@ _TOP_KEYS = {
     "mode",
     "transient_end",
     "controllers",
+    "uncertainty",
 }
 _CONTROLLER_KEYS = {
     "gesobc": {"type", "label", "state_feedback", "observer"},
@@ -132,6 +134,9 @@ class Scenario:
     transient_end: float | None
     controllers: dict[str, Mapping[str, Any]]
     source: str
+    #: The parsed ``uncertainty:`` of a robustness sweep (None without one); its ``spec`` is the
+    #: raw mapping. The controllers are designed on ``plant``, the nominal model, only.
+    uncertainty: Uncertainty | None = None
 
     def controller_spec(self, key: str) -> Mapping[str, Any]:
         try:
@@ -375,6 +380,12 @@ def parse_scenario(data: object, source: str = "scenario") -> Scenario:
     # Parse the profiles now so that a bad one fails at load time, not mid-run.
     profile_from_dict(data.get("setpoint"), f"{source}: setpoint")
     profile_from_dict(data.get("disturbance"), f"{source}: disturbance")
+    uncertainty = None
+    if data.get("uncertainty") is not None:
+        try:
+            uncertainty = parse_uncertainty(data["uncertainty"], plant, step, horizon)
+        except ConfigurationError as exc:
+            raise ConfigurationError(f"{source}: {exc}") from None
     return Scenario(
         name=str(data.get("name", Path(source).stem)),
         description=str(data.get("description", "")),
@@ -389,6 +400,7 @@ def parse_scenario(data: object, source: str = "scenario") -> Scenario:
         transient_end=transient_end,
         controllers={str(k): v for k, v in controllers.items()},
         source=source,
+        uncertainty=uncertainty,
     )
 
 

@@ -1,0 +1,75 @@
+# Robustness sweep of the SLFM (issue 13): the scenario of slfm.yaml with its four controllers,
+# each designed ONCE on the nominal model (eq. 42) and run unchanged on 1000 perturbed plants:
+# link stiffness Ks and the motor constants (resistance Rm, torque constant Kt, back-EMF
+# constant Km) each drawn uniformly within +-20 % of nominal, independently (eq. 40-41; each
+# entry of eq. 42 scales by the ratio of slfm_from_constants at the drawn and nominal constants,
+# see egeso_smc_ros/core/uncertainty.py). Member i is drawn from (seed, i) alone, so any chunk
+# of the sweep reproduces the same plants. A plant that the nominal design destabilises is a
+# result (diverged), not an error.
+# As slfm.yaml:
+# State x = [theta, alpha, theta_dot, alpha_dot] in rad and rad/s, u = motor voltage in V.
+# Set point 0.523 rad (30 deg, Table 4); disturbance "9 deg for 11 <= t < 12 s" read as
+# 9 deg = 0.157 rad/s^2 on the theta' channel (Bf = e3), see the shared notes.
+# Observers hold y linearly between samples (measurement_hold: foh) in sampled-data runs: with
+# these fast observers a zero-order-held y lags by dt/2, which the large L amplifies into the
+# rate of d-hat (proposed IAE 0.68 instead of 0.25 at 1 kHz). Continuous runs are unaffected.
+name: slfm_robustness
+description: SLFM robustness, four controllers, Ks and motor constants (Rm, Kt, Km) +-20 % uniform, 1000 samples
+plant:
+  preset: slfm
+  saturation: {lower: -10.0, upper: 10.0}   # the SRV02 DAC range
+initial_state: [0.0, 0.0, 0.0, 0.0]
+setpoint: {type: step, time: 0.0, final: 0.523}
+disturbance: {type: pulse, start: 11.0, stop: 12.0, amplitude: 0.15707963267948966}
+horizon: 14.0
+step: 0.001
+mode: continuous
+transient_end: 11.0     # overshoot and settling time of the step, before the disturbance
+controllers:
+  gesobc:
+    label: GESOBC
+    type: gesobc
+    # The paper gives no Kx for the SLFM baselines: use the linear law the proposed SMC
+    # reduces to (same closed-loop poles -30, -7.8, -8.4 +- 12.8j), for a like-for-like comparison.
+    state_feedback:
+      surface: {c: [5.0, -24.3847, 1.0, -0.2], c_d: 1.0}
+      k_s: 30.0
+    observer: {k_d: 0, poles: [-20.0, -30.0, -40.0, -50.0, -60.0], initial_state: zero, measurement_hold: foh}
+  egesobc:
+    label: EGESOBC
+    type: egesobc
+    state_feedback:
+      surface: {c: [5.0, -24.3847, 1.0, -0.2], c_d: 1.0}
+      k_s: 30.0
+    # Assumption 2 fails for the SLFM (zeros at +-20.89j) and eq. 8 gives k_d = 0; the paper's
+    # printed observer gain has six entries, i.e. k_d = 1.
+    observer: {k_d: 1, poles: [-20.0, -25.0, -30.0, -40.0, -50.0, -60.0], initial_state: zero, measurement_hold: foh}
+    # The exact remainder has undamped poles at +-20.89j and rings forever after a disturbance.
+    compensator: {remainder: damped, damping: 0.7}
+    disturbance_derivative: observer_state
+  lesosmc:
+    label: LESOSMC
+    type: lesosmc
+    surface: {c: [5.0, -24.3847, 1.0, -0.2], c_d: 1.0}
+    k_s: 30.0
+    eta: 1.0
+    switching: sat
+    boundary_layer: 0.01
+    observer: {k_d: 0, poles: [-20.0, -30.0, -40.0, -50.0, -60.0], initial_state: zero, measurement_hold: foh}
+  proposed:
+    label: Proposed
+    type: proposed
+    surface: {c: [5.0, -24.3847, 1.0, -0.2], c_d: 1.0}   # eq. 43
+    k_s: 30.0
+    alpha: 4.5
+    reaching_phase_elimination: true
+    disturbance_derivative: estimate_rate                 # eq. 44 writes the rate of x-hat5
+    observer: {k_d: 1, poles: [-20.0, -25.0, -30.0, -40.0, -50.0, -60.0], initial_state: zero, measurement_hold: foh}
+uncertainty:
+  samples: 1000
+  seed: 0
+  constants:
+    Ks: {uniform_pct: 20}   # link stiffness [N m/rad]
+    Rm: {uniform_pct: 20}   # motor armature resistance [ohm]
+    Kt: {uniform_pct: 20}   # motor torque constant [N m/A]
+    Km: {uniform_pct: 20}   # motor back-EMF constant [V s/rad]
