@@ -274,3 +274,75 @@ def test_the_simulator_in_real_time_applies_only_the_first_controller(probe: Pro
         controllers.close()
         node.destroy_subscription(sub)
     procs.no_traceback("plant_simulator")
+
+
+# ---------------------------------------------------------------- a stray controller, recorded
+@pytest.mark.slow
+@pytest.mark.ros
+def test_a_stray_controller_is_refused_recorded_and_listed_by_analyze(
+    ros_domain: int, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The lockstep loop runs, recorded; a second controller (another design, so other voltages)
+    joins mid-run. The plant stays exactly on the core's run of the first controller, the bag
+    holds the simulator's refusal and ``analyze`` lists it under faults (text and JSON)."""
+    import json
+    import math
+
+    import numpy as np
+    from ros_harness import SLFM_PARAMS
+
+    from egeso_smc_ros import analyze
+    from egeso_smc_ros.core.scenario import find_scenario, load_scenario
+    from egeso_smc_ros.core.simulation import simulate
+    from egeso_smc_ros.runs import analysis, closed_loop
+
+    duration = 10.0  # s of sim time: several s of wall time after the stray controller is up
+    overlay = closed_loop._overlay(
+        tmp_path, str(find_scenario("slfm")), "proposed", "lockstep", duration, None
+    )
+    params = ["--params-file", str(SLFM_PARAMS), "--params-file", str(overlay)]
+    bag = tmp_path / "bag"
+    procs = Processes(tmp_path)
+    try:
+        procs.start_node(
+            "recorder", ["-p", f"output:={bag}", "-p", "scenario:=slfm", "-p", "controller:=proposed"]
+        )
+        for node in closed_loop.NODES:
+            procs.start_node(node, [*params, "-p", "plant_simulator:required_recorders:=1"])
+        mcap = bag / "bag.mcap"
+        end = time.monotonic() + 90.0
+        while not (mcap.exists() and mcap.stat().st_size > 300_000):
+            assert time.monotonic() < end, procs.tails()
+            procs.check_alive()
+            time.sleep(0.05)
+        stray = [*params, "-r", "__node:=controller_2", "-p", "controller:=lesosmc"]
+        procs.start_node("controller", stray, name="controller_2")
+        end = time.monotonic() + 120.0
+        while "run complete" not in procs.log("plant_simulator"):
+            assert time.monotonic() < end, procs.tails()
+            time.sleep(0.1)
+        time.sleep(1.5)  # the last reports into the bag
+    finally:
+        procs.stop()
+    assert "command from /controller_2 refused: /controller is the command source" in procs.log(
+        "plant_simulator"
+    )
+    run = analysis.analyze_bag(bag)
+    refusals = [f for f in run.faults if f.level == "ERROR" and "/controller_2" in f.message]
+    assert refusals and refusals[0].node == "egeso_smc_ros: plant_simulator", run.faults
+    assert 0.0 < refusals[0].start_s < duration
+    assert int(refusals[-1].values["refused_commands"]) > 100
+    # The stray controller never moved the plant: the core's run of the first one, sample by sample.
+    sc = load_scenario("slfm")
+    ref = simulate(sc.build_loop("proposed"), duration, sc.step, mode="sampled")
+    n = len(run.run.t)
+    assert n > 0.9 * duration / sc.step
+    assert np.max(np.abs(run.run.y - ref.y[:n])) <= 1e-12
+    capsys.readouterr()
+    report = tmp_path / "report.json"
+    assert analyze.main([str(bag), "--json", str(report)]) == 0
+    out = capsys.readouterr().out
+    assert "faults:" in out and "refused commands from /controller_2" in out, out
+    listed = json.loads(report.read_text())["bags"][str(bag)]["faults"]
+    assert any(f["level"] == "ERROR" and "/controller_2" in f["message"] for f in listed)
+    assert all(math.isfinite(f["start_s"]) for f in listed)

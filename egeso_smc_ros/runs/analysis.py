@@ -23,6 +23,7 @@ from ..core.errors import ConfigurationError
 from ..core.sampled import LOCKSTEP, REALTIME, stamp_seconds
 from ..core.scenario import Scenario, load_scenario
 from .bag import BagContents, read_bag
+from .faults import FaultEpisode, fault_episodes
 from .loop_run import IncompleteRecord, LoopRecord, LoopRun, assemble, hold_latest
 
 #: Columns of the comparison table: key, heading, format.
@@ -58,6 +59,7 @@ class BagRun:
     series: dict[str, np.ndarray] = field(default_factory=dict)
     truncated: bool = False
     notes: list[str] = field(default_factory=list)
+    faults: list[FaultEpisode] = field(default_factory=list)
 
     @property
     def label(self) -> str:
@@ -99,7 +101,11 @@ def analyze_bag(path: Path | str, scenario: str | None = None) -> BagRun:
     indices = run_indices(run, sc)
     series = _series(contents, run)
     indices.update(estimation_rms(series))
-    return BagRun(contents.path, sc, controller, timing, run, indices, series, contents.truncated, notes)
+    samples = truth or contents.messages("measurement")
+    faults = fault_episodes(contents, min(m.stamp_ns for m in samples))
+    return BagRun(
+        contents.path, sc, controller, timing, run, indices, series, contents.truncated, notes, faults
+    )
 
 
 def run_identity(contents: BagContents) -> dict[str, str]:
@@ -360,6 +366,8 @@ def describe(run: BagRun) -> str:
     for key, value in run.indices.items():
         if key != "peak_abs_x2":
             lines.append(f"  {key:<28} {value:.6g}")
+    lines.append(f"  faults: {len(run.faults) or 'none'} (from /diagnostics)")
+    lines += [f"    {fault.line()}" for fault in run.faults]
     return "\n".join(lines)
 
 
@@ -372,4 +380,5 @@ def run_report(run: BagRun) -> dict[str, Any]:
         "truncated": run.truncated,
         "notes": run.notes,
         "indices": run.indices,
+        "faults": [fault.as_dict() for fault in run.faults],
     }
