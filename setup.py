@@ -16,6 +16,7 @@ setup(
         (f"share/{package_name}/config", glob("config/*.yaml")),
         (f"share/{package_name}/config/scenarios", glob("config/scenarios/*.yaml")),
         (f"share/{package_name}/config/ros", glob("config/ros/*.yaml")),
+        (f"share/{package_name}/config/security", glob("config/security/*.xml")),
         (f"share/{package_name}/launch", glob("launch/*.launch.py")),
         (f"share/{package_name}/urdf", glob("urdf/*.urdf")),
     ],

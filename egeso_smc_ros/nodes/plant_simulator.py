@@ -411,11 +411,17 @@ class PlantSimulator(Node):
 
     # ------------------------------------------------------------ diagnostics
     def log_safety_events(self) -> None:
+        """Log each safety event once; a new fault also goes to /diagnostics at once (a bag then
+        holds it where it happened, not up to a second later)."""
+        fault = False
         for event in self.safety.drain_events():
             if event.kind == "fault":
                 self.get_logger().warning(event.message)
+                fault = True
             else:
                 self.get_logger().info(event.message)
+        if fault:
+            self.publish_diagnostics()
 
     def publish_diagnostics(self) -> None:
         holding_zero = (
