@@ -126,9 +126,11 @@ class TwoControllers:
         }
         self.voltage = {"controller": U_FIRST, "controller_2": U_SECOND}
         self.on: set[str] = set()
+        self.sent = {name: 0 for name in self.nodes}
 
         def answer(msg: JointState) -> None:
             for name in sorted(self.on):
+                self.sent[name] += 1
                 self.publishers[name].publish(
                     joint_state(stamp_ns(msg.header.stamp), ("motor",), effort=(self.voltage[name],))
                 )
@@ -200,8 +202,8 @@ def test_the_bridge_forwards_only_the_first_controller_until_it_leaves_and_a_res
         assert with_both.count(U_FIRST) > 300, "the accepted source was disturbed"
         assert U_SECOND not in with_both, "the second controller's voltage reached the driver"
         assert values["command_source"] == "/controller" and values["refused_sources"] == "/controller_2"
-        latest = probe.latest("hardware_bridge")
-        assert int(latest["refused_commands"]) > 300  # every answer of the second one, counted
+        refused = int(probe.latest("hardware_bridge")["refused_commands"])  # a report <= 1 s old
+        assert 100 < refused <= controllers.sent["controller_2"], (refused, controllers.sent)
         log = procs.log("hardware_bridge")
         assert "command from /controller_2 refused: /controller is the command source" in log
         # While the source still publishes, a reset keeps it.

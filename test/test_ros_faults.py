@@ -261,7 +261,10 @@ def test_dead_controller_watchdog_and_recovery(probe: LoopProbe, tmp_path: Path,
 @pytest.mark.slow
 @pytest.mark.ros
 def test_malformed_inputs_dropped_with_throttled_warning(probe: LoopProbe, tmp_path: Path) -> None:
-    procs = LoopProcesses(tmp_path, ros_args(tmp_path, duration=0.0))
+    # The probe is a second publisher of command: with one command source it would be refused
+    # before its messages are read (test_command_source.py); here the simulator reads them.
+    extra = ("-p", "plant_simulator:single_command_source:=false")
+    procs = LoopProcesses(tmp_path, ros_args(tmp_path, *extra, duration=0.0))
     probe.watch_truth("ground_truth", reliable=True)
     topics = ("command", "disturbance", "setpoint", "measurement", "estimate")
     nan, inf = math.nan, math.inf

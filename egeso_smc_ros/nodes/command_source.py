@@ -255,7 +255,13 @@ class CommandGate:
     simulator.
 
     ``callback(data)`` gets the serialized bytes of each accepted command; ``on_refused_source()``
-    is called when a publisher is refused for the first time (the node reports at once). A new
+    is called when a publisher is refused for the first time (the node reports at once).
+
+    The source is *gone* once it has left the graph or sent nothing for ``silence`` seconds (a
+    killed process stays in the graph until its DDS lease expires, 20 s by default). Then
+    :meth:`release` with ``only_if_gone`` lets the next publisher take over (the bridge's
+    ``reset_safety``), and with ``hand_over_when_gone`` the next publisher takes over by itself
+    (the simulator: a restarted controller resumes the run). A new
     publisher is announced (log, report) once the graph knows its node's name, or after
     ``NAME_WAIT`` s by its GID: its first message can come before the graph has matched it.
     """
@@ -268,10 +274,16 @@ class CommandGate:
         callback: Callable[[bytes], None],
         qos: QoSProfile,
         on_refused_source: Callable[[], None],
+        silence: float,
+        hand_over_when_gone: bool = False,
     ) -> None:
         self.node, self.topic = node, topic
         self.callback, self.on_refused_source = callback, on_refused_source
+        self.silence, self.hand_over_when_gone = silence, hand_over_when_gone
         self.source = CommandSource()
+        self._owner_heard = -math.inf  # monotonic time of the source's last command
+        self._graph_checked = -math.inf
+        self._owner_in_graph = True
         self._names: dict[bytes, str] = {}
         self._looked_up = -math.inf
         self._unannounced: dict[bytes, tuple[Admission, float]] = {}
@@ -280,8 +292,14 @@ class CommandGate:
         self.subscription = self.tagged.subscription
 
     def _on_message(self, data: bytes, gid: bytes) -> None:
+        owner = self.source.owner
+        if self.hand_over_when_gone and owner is not None and gid != owner and self.owner_gone():
+            gone = f"command source {self.name(owner)} gone: the next publisher takes over"
+            self.node.get_logger().info(gone)
+            self.source.release()
         admission = self.source.admit(gid)
         if admission is Admission.ACCEPTED or admission is Admission.TAKEN:
+            self._owner_heard = time.monotonic()
             self.callback(data)
         if admission is Admission.TAKEN or admission is Admission.REFUSED_NEW:
             self._unannounced[gid] = (admission, time.monotonic())
@@ -320,17 +338,27 @@ class CommandGate:
         if self.tagged.owed:
             self.tagged.poll()
 
-    def owner_present(self) -> bool:
-        return self.source.owner in publisher_names(self.node, self.topic)
+    def owner_gone(self) -> bool:
+        """The source sent nothing for ``silence`` s, or has left the graph (asked at most ten
+        times a second)."""
+        now = time.monotonic()
+        if now - self._owner_heard > self.silence:
+            return True
+        if now - self._graph_checked >= 0.1:
+            self._graph_checked = now
+            self._owner_in_graph = self.source.owner in publisher_names(self.node, self.topic)
+        return not self._owner_in_graph
 
     def release(self, only_if_gone: bool) -> str:
-        """Let the next publisher take over (``only_if_gone``: once the source left the graph);
+        """Let the next publisher take over (``only_if_gone``: only once the source is gone);
         what happened, in words."""
         owner = self.source.owner
         if owner is None:
             return "no command source yet"
-        if only_if_gone and self.owner_present():
-            return f"command source {self.name(owner)} kept (still publishing)"
+        if only_if_gone:
+            self._graph_checked = -math.inf  # an operator's request: ask the graph now
+            if not self.owner_gone():
+                return f"command source {self.name(owner)} kept (still publishing)"
         self.source.release()
         return f"command source {self.name(owner)} released: the next publisher takes over"
 

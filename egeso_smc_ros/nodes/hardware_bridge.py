@@ -298,8 +298,10 @@ class HardwareBridge(LifecycleNode):
     def _command_subscription(self, qos: Any) -> Any:
         if not self.single_command_source:
             return self.create_subscription(JointState, "command", self.on_command, qos, raw=True)
+        # Gone after a command timeout of silence (lockstep: a second; time stands still there).
+        silence = self.limits.command_timeout or 1.0
         self.command_gate = CommandGate(
-            self, JointState, "command", self.on_command, qos, self.publish_diagnostics
+            self, JointState, "command", self.on_command, qos, self.publish_diagnostics, silence
         )
         return self.command_gate.subscription
 
@@ -507,7 +509,8 @@ class HardwareBridge(LifecycleNode):
     def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         t = self.now_for_safety()
         response.success, response.message = self.safety.reset(t)
-        if self.command_gate is not None:
+        if self.command_gate is not None and self.command_gate.source.refused:
+            # Another publisher is waiting: hand over if the source is gone, else say why not.
             response.message += f"; {self.command_gate.release(only_if_gone=True)}"
         self.handle_events()
         self.publish_diagnostics()

@@ -169,8 +169,13 @@ class PlantSimulator(Node):
             "accept command from one publisher only, the first seen (told by its GID); the others' "
             "commands are refused, logged and counted on /diagnostics",
         )
+        # A restarted controller takes over once the source is gone: silent for a command
+        # timeout (lockstep: the lockstep timeout) or out of the graph.
+        silence = self.lockstep_timeout if self.timing == LOCKSTEP else self.command_timeout
         self.command_gate = (
-            CommandGate(self, JointState, "command", self.on_command, qos, self.publish_diagnostics)
+            CommandGate(
+                self, JointState, "command", self.on_command, qos, self.publish_diagnostics, silence, True
+            )
             if single_source
             else None
         )
@@ -394,7 +399,7 @@ class PlantSimulator(Node):
         u = self.safety.output(now)
         if self.k > 0 and not self.safety.command_fresh(now):
             self.timeouts += 1
-        self.log_safety_events()
+        fault = self.log_safety_events()
         for _ in range(periods):
             if self.end_reached():
                 self.finish()
@@ -403,6 +408,8 @@ class PlantSimulator(Node):
             if self.finished:
                 return
         self.publish_sample()
+        if fault:
+            self.publish_diagnostics()  # after the step: the report shows the voltage now held
 
     def destroy_node(self) -> None:
         if self.command_gate is not None:
@@ -410,9 +417,9 @@ class PlantSimulator(Node):
         super().destroy_node()
 
     # ------------------------------------------------------------ diagnostics
-    def log_safety_events(self) -> None:
-        """Log each safety event once; a new fault also goes to /diagnostics at once (a bag then
-        holds it where it happened, not up to a second later)."""
+    def log_safety_events(self) -> bool:
+        """Log each safety event once; True for a new fault (to go to /diagnostics at once, so
+        that a bag holds it where it happened, not up to a second later)."""
         fault = False
         for event in self.safety.drain_events():
             if event.kind == "fault":
@@ -420,8 +427,7 @@ class PlantSimulator(Node):
                 fault = True
             else:
                 self.get_logger().info(event.message)
-        if fault:
-            self.publish_diagnostics()
+        return fault
 
     def publish_diagnostics(self) -> None:
         holding_zero = (
