@@ -24,6 +24,7 @@ import math
 import os
 import sys
 import time
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
@@ -43,6 +44,10 @@ UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
 NAME_WAIT = 0.5
 #: [s] the graph is asked again at most this often while a name is unknown.
 NAME_LOOKUP_PERIOD = 0.02
+#: [s] longest wait for the tagged subscription to hold what the doorbell announced.
+DOORBELL_WAIT = 0.0005
+#: Messages remembered (by their bytes) so that the copy from the other path is dropped.
+DELIVERED_MEMORY = 256
 
 
 class Admission(Enum):
@@ -196,6 +201,16 @@ class SourceTaggedSubscription:
 
     ``subscription`` is the doorbell (an ordinary rclpy subscription, to be destroyed with the
     node's other entities); :meth:`destroy` releases the tagged one.
+
+    Across processes the tagged subscription was measured to hold a message only about one
+    message after the doorbell announced it (about 1.1 ms at 1 kHz, in 95 % of the messages;
+    in one process at once). Waiting for it would delay every command by a period. So while
+    ``sole`` (the one GID the caller accepts) is the only publisher matched to the doorbell,
+    verified by a tagged message from it since the matched count was last seen other than 1,
+    the doorbell's own bytes are handed on at once as ``sole``'s; the tagged copies that follow
+    are recognised by their bytes and dropped. Any other count, or a tagged message from another
+    GID, and every message waits for its tag again. (A publisher that matches and sends within
+    the microseconds between the match and the matched count's update could pass once.)
     """
 
     def __init__(
@@ -222,22 +237,63 @@ class SourceTaggedSubscription:
         self.owed = 0
         #: Doorbells that found nothing to take (the message was taken at a later poll).
         self.deferred = 0
+        #: Messages handed on from the doorbell at once (the sole publisher's).
+        self.direct = 0
+        #: The one publisher the caller accepts (None: every message waits for its tag).
+        self.sole: bytes | None = None
+        self._verified = False
+        self._delivered: OrderedDict[bytes, None] = OrderedDict()  # bytes handed on, by one path
         self.subscription = node.create_subscription(msg_type, topic, self._on_doorbell, qos, raw=True)
 
-    def _on_doorbell(self, _data: bytes) -> None:
+    def _deliver(self, data: bytes, gid: bytes) -> None:
+        """Hand ``data`` on once: its copy from the other path is dropped when it comes."""
+        if data in self._delivered:
+            del self._delivered[data]
+            return
+        self._delivered[data] = None
+        if len(self._delivered) > DELIVERED_MEMORY:
+            self._delivered.popitem(last=False)
+        self.callback(data, gid)
+
+    def _sole_matched(self) -> bool:
+        if self.subscription.get_publisher_count() != 1:
+            self._verified = False
+        return self._verified and self.sole is not None
+
+    def _on_doorbell(self, data: bytes) -> None:
+        if self._sole_matched():
+            self.direct += 1
+            self._deliver(data, self.sole)  # type: ignore[arg-type]
+            self.poll()
+            return
         self.owed += 1
-        if not self.poll():
-            self.deferred += 1
+        if self.poll():
+            return
+        # The middleware hands a sample to its readers one after the other: the doorbell's can
+        # wake us a few microseconds before the tagged one has it. Wait that out briefly; in
+        # lockstep nothing else would take the command until the next watchdog tick.
+        end = time.perf_counter() + DOORBELL_WAIT
+        while time.perf_counter() < end:
+            if self.poll():
+                return
+        self.deferred += 1
 
     def poll(self) -> int:
-        """Hand every message the tagged subscription holds to the callback; how many."""
+        """Hand every message the tagged subscription holds to the callback (those the doorbell
+        did not already hand on); how many were taken."""
         taken = 0
         while self._pointer is not None:
             if self._c.take(self._pointer, ctypes.byref(self._buffer), ctypes.byref(self._info), None):
                 break  # RCL_RET_SUBSCRIPTION_TAKE_FAILED: nothing (more) there
             taken += 1
             data = ctypes.string_at(self._buffer.buffer, self._buffer.buffer_length)
-            self.callback(data, bytes(self._info.publisher_gid.data))
+            gid = bytes(self._info.publisher_gid.data)
+            if gid != self.sole:
+                self._verified = False
+            elif not self._verified:
+                self._verified = self.subscription.get_publisher_count() == 1
+            self._deliver(data, gid)
+        self._sole_matched()  # a matched count other than 1 seen between messages counts too
         self.owed = max(0, self.owed - taken)
         return taken
 
@@ -298,6 +354,7 @@ class CommandGate:
             self.node.get_logger().info(gone)
             self.source.release()
         admission = self.source.admit(gid)
+        self.tagged.sole = self.source.owner
         if admission is Admission.ACCEPTED or admission is Admission.TAKEN:
             self._owner_heard = time.monotonic()
             self.callback(data)
@@ -360,6 +417,7 @@ class CommandGate:
             if not self.owner_gone():
                 return f"command source {self.name(owner)} kept (still publishing)"
         self.source.release()
+        self.tagged.sole = None
         return f"command source {self.name(owner)} released: the next publisher takes over"
 
     def alarm(self) -> str | None:
@@ -377,6 +435,7 @@ class CommandGate:
             "refused_commands": self.source.refused_total,
             "refused_sources": ", ".join(self.name(g) for g in self.source.refused),
             "commands_taken_late": self.tagged.deferred,
+            "commands_direct": self.tagged.direct,
         }
 
     def destroy(self) -> None:
