@@ -40,6 +40,7 @@ setup(
             "composed = egeso_smc_ros.nodes.composed:main",
             "analyze = egeso_smc_ros.analyze:main",
             "compare = egeso_smc_ros.compare:main",
+            "sweep = egeso_smc_ros.sweep:main",
         ],
     },
 )
