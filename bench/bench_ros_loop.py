@@ -102,7 +102,14 @@ def ping_pong(executor_kind: str, raw: bool, round_trips: int = 3000) -> float:
 
 
 # ---------------------------------------------------------------- loop runs
-def lockstep_row(args: argparse.Namespace, layout: str, bag: Path | None, floor: float) -> dict[str, float]:
+def lockstep_row(
+    args: argparse.Namespace,
+    layout: str,
+    bag: Path | None,
+    floor: float,
+    label: str | None = None,
+    overrides: dict[str, object] | None = None,
+) -> dict[str, float]:
     run = run_closed_loop(
         args.scenario,
         args.controller,
@@ -111,10 +118,11 @@ def lockstep_row(args: argparse.Namespace, layout: str, bag: Path | None, floor:
         bag=bag,
         layout=layout,
         watch_samples=False,
+        loop_overrides=overrides,
     )
     per_sample = run.loop["run_wall_s"] / run.loop["steps"]
     row = {"per_sample_s": per_sample, "rate": 1.0 / per_sample, "ratio": per_sample / floor}
-    label = f"{layout}{' + recorder' if bag else ''}"
+    label = label or f"{layout}{' + recorder' if bag else ''}"
     print(
         f"  {label:<22} {run.loop['steps']:>6.0f} steps in {run.loop['run_wall_s']:6.2f} s: "
         f"{row['rate']:7.0f} samples/s, {per_sample * 1e6:7.1f} us a sample = {row['ratio']:5.1f} x floor"
@@ -130,7 +138,7 @@ def realtime_row(
     bag: Path | None,
     core_iae: float,
     label: str | None = None,
-    overrides: dict[str, int] | None = None,
+    overrides: dict[str, object] | None = None,
 ) -> dict[str, float]:
     run = run_closed_loop(
         args.scenario,
@@ -228,6 +236,33 @@ def stress_rows(args: argparse.Namespace, tmp: Path, core: object, core_iae: flo
     return 0
 
 
+def command_source_rows(args: argparse.Namespace, tmp: Path, floor: float, core_iae: float) -> int:
+    """Lockstep and real time (with the recorder) for each layout of ``args.layouts``, with the
+    one-command-source check (the default: command taken with its publisher GID beside a
+    doorbell subscription) and without it, interleaved twice: what the check costs."""
+    layouts = [name for name in args.layouts.split(",") if name]
+    lock: dict[tuple[str, bool], list[float]] = {}
+    for repeat in range(2):
+        print(f"\nlockstep, {args.lockstep_duration:g} s of sim time, with the recorder (round {repeat + 1})")
+        for layout in layouts:
+            for check in (True, False):
+                label = f"{layout}, {'one source' if check else 'check off'}"
+                bag = tmp / f"source_lock_{layout}_{int(check)}_{repeat}"
+                row = lockstep_row(args, layout, bag, floor, label, {"single_command_source": check})
+                lock.setdefault((layout, check), []).append(row["per_sample_s"])
+    print(f"\nreal time at 1 kHz, {args.realtime_duration:g} s, with the recorder")
+    for layout in layouts:
+        for check in (True, False):
+            label = f"{layout}, {'one source' if check else 'check off'}"
+            bag = tmp / f"source_rt_{layout}_{int(check)}"
+            realtime_row(args, layout, bag, core_iae, label, {"single_command_source": check})
+    print("\ncost of the check, lockstep wall time per sample (best of 2)")
+    for layout in layouts:
+        on, off = min(lock[layout, True]), min(lock[layout, False])
+        print(f"  {layout}: {on * 1e6:.1f} us vs {off * 1e6:.1f} us without = {on / off:.3f} x")
+    return 0
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--scenario", default="slfm")
@@ -247,11 +282,19 @@ def main() -> int:
         help="instead of the layout rows: real time with the recorder (each of --layouts, default "
         "single) without and with N CPU burners, each with normal and with real-time scheduling",
     )
+    parser.add_argument(
+        "--command-source",
+        action="store_true",
+        help="instead of the layout rows: each of --layouts (default single,separate) with the "
+        "one-command-source check and without, side by side",
+    )
     args = parser.parse_args()
     if args.quick:
         args.lockstep_duration, args.realtime_duration = 3.0, 10.0
     if args.layouts is None:
-        args.layouts = "single" if args.stress else ",".join(LAYOUTS)
+        args.layouts = (
+            "single" if args.stress else "single,separate" if args.command_source else ",".join(LAYOUTS)
+        )
     layouts = [name for name in args.layouts.split(",") if name]
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     print(
@@ -279,6 +322,8 @@ def main() -> int:
 
         if args.stress:
             return stress_rows(args, Path(tmp), core, core_iae)
+        if args.command_source:
+            return command_source_rows(args, Path(tmp), floor, core_iae)
         recorder_options = [False] if args.no_recorder_rows else [False, True]
         print(f"\nlockstep, {args.lockstep_duration:g} s of sim time")
         lock: dict[tuple[str, bool], dict[str, float]] = {}
