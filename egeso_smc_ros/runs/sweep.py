@@ -435,27 +435,21 @@ def merge(out: Path, chunks: Sequence[Chunk]) -> tuple[Path, Path]:
 
     parquet, csv = out / "runs.parquet", out / "runs.csv"
 
-    def write_parquet(tmp: Path) -> None:
-        writer = None
-        try:
-            for table in read_chunks(out, chunks):
-                if writer is None:
-                    writer = pq.ParquetWriter(tmp, table.schema)
-                writer.write_table(table)
-        finally:
-            if writer is not None:
-                writer.close()
+    def streamed(writer_class: Any) -> Callable[[Path], None]:
+        def write(tmp: Path) -> None:
+            writer = None
+            try:
+                for table in read_chunks(out, chunks):
+                    if writer is None:
+                        writer = writer_class(tmp, table.schema)
+                    writer.write_table(table)
+            finally:
+                if writer is not None:
+                    writer.close()
 
-    def write_csv(tmp: Path) -> None:
-        writer = None
-        try:
-            for table in read_chunks(out, chunks):
-                if writer is None:
-                    writer = pcsv.CSVWriter(tmp, table.schema)
-                writer.write_table(table)
-        finally:
-            if writer is not None:
-                writer.close()
+        return write
+
+    write_parquet, write_csv = streamed(pq.ParquetWriter), streamed(pcsv.CSVWriter)
 
     write_atomic(parquet, write_parquet)
     write_atomic(csv, write_csv)
