@@ -58,7 +58,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -306,7 +306,7 @@ def affine_loop(loop: ClosedLoop) -> AffineLoop:
     )
 
 
-def _rk4_linear(M: np.ndarray, h: float, X: np.ndarray, f: tuple[np.ndarray, ...]) -> np.ndarray:
+def rk4_linear_step(M: np.ndarray, h: float, X: np.ndarray, f: tuple[np.ndarray, ...]) -> np.ndarray:
     """One classical RK4 step of X' = M X + f_i (f_i the given stage forcings), column-wise."""
     k1 = M @ X + f[0]
     k2 = M @ (X + 0.5 * h * k1) + f[1]
@@ -323,33 +323,43 @@ def rk4_tables(sys: AffineLoop, h: float, rows: list[np.ndarray]) -> RK4Tables:
     """
     M, N = sys.M, sys.N
     zero = np.zeros((N, 1))
-    Phi = _rk4_linear(M, h, np.eye(N), (zero,) * 4)
+    Phi = rk4_linear_step(M, h, np.eye(N), (zero,) * 4)
     columns = []
     for B in (sys.Bu, sys.Bd):
         for i in range(4):
             f = tuple(B[:, None] if j == i else zero for j in range(4))
-            columns.append(_rk4_linear(M, h, zero, f)[:, 0])
+            columns.append(rk4_linear_step(M, h, zero, f)[:, 0])
     G = np.column_stack(columns)
-    hh = 0.5 * h
     stage_rows, forcing = [], []
     for P in rows:
         PM = P @ M
         PM2 = PM @ M
         PM3 = PM2 @ M
-        stage_rows.append(
-            np.vstack([P, P + hh * PM, P + hh * (PM + hh * PM2), P + h * (PM + hh * (PM2 + hh * PM3))])
-        )
+        stage_rows.append(np.vstack(stage_row_values(P, PM, PM2, PM3, h)))
         table = np.zeros((2, 3, 3))
         for part, B in enumerate((sys.Bu, sys.Bd)):
-            b0, b1, b2 = float(P @ B), float(PM @ B), float(PM2 @ B)
-            table[part, 0, 0] = hh * b0  # (R2) h/2 P f_1
-            table[part, 1, 0] = hh * hh * b1  # (R3) h^2/4 P M f_1
-            table[part, 1, 1] = hh * b0  # (R3) h/2 P f_2
-            table[part, 2, 0] = h * hh * hh * b2  # (R4) h^3/4 P M^2 f_1
-            table[part, 2, 1] = h * hh * b1  # (R4) h^2/2 P M f_2
-            table[part, 2, 2] = h * b0  # (R4) h P f_3
+            fill_forcing(table[part], h, float(P @ B), float(PM @ B), float(PM2 @ B))
         forcing.append(table)
     return RK4Tables(Phi, G, tuple(stage_rows), tuple(forcing))
+
+
+def stage_row_values(P: Any, PM: Any, PM2: Any, PM3: Any, h: float) -> list[Any]:
+    """The row P at the four RK4 stages, P M^k given (R2-R4): P, P (I + h/2 M), ... . Works on
+    one row or on rows stacked along a leading axis (the batch engine), with the same operations."""
+    hh = 0.5 * h
+    return [P, P + hh * PM, P + hh * (PM + hh * PM2), P + h * (PM + hh * (PM2 + hh * PM3))]
+
+
+def fill_forcing(table: np.ndarray, h: float, b0: Any, b1: Any, b2: Any) -> None:
+    """One input's forcing coefficients (R2-R4) of a row into ``table`` (3, 3[, members]), from
+    b_k = P M^k B: what the stage forcings f_1..f_3 add to the row's stage values."""
+    hh = 0.5 * h
+    table[0, 0] = hh * b0  # (R2) h/2 P f_1
+    table[1, 0] = hh * hh * b1  # (R3) h^2/4 P M f_1
+    table[1, 1] = hh * b0  # (R3) h/2 P f_2
+    table[2, 0] = h * hh * hh * b2  # (R4) h^3/4 P M^2 f_1
+    table[2, 1] = h * hh * b1  # (R4) h^2/2 P M f_2
+    table[2, 2] = h * b0  # (R4) h P f_3
 
 
 def _no_internal_term(v: float) -> float:
@@ -464,13 +474,21 @@ def _stage_constants(
     ``base`` holds the row's own time terms at t_k, t_k + h/2, t_k + h; the w part of e_j
     (e_j = w(t_j) + d_int) enters through the row's e coefficients (R2-R4).
     """
-    e = table[1]
+    c1, c2, c3, c4 = stage_constant_values(table[1], base, w)
+    return c1.tolist(), c2.tolist(), c3.tolist(), c4.tolist()
+
+
+def stage_constant_values(
+    e: np.ndarray, base: tuple[np.ndarray, np.ndarray, np.ndarray], w: tuple[np.ndarray, ...]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The time-known parts of a row's four stage values: its own terms ``base`` plus the w part
+    of e_j through the row's e coefficients ``e`` (3, 3[, members]) (R2-R4)."""
     w1, w2, _ = w
     c1 = base[0]
     c2 = base[1] + e[0, 0] * w1
     c3 = base[1] + e[1, 0] * w1 + e[1, 1] * w2
     c4 = base[2] + e[2, 0] * w1 + e[2, 1] * w2 + e[2, 2] * w2  # e_3 is at t_k + h/2
-    return c1.tolist(), c2.tolist(), c3.tolist(), c4.tolist()
+    return c1, c2, c3, c4
 
 
 def simulate_affine(
@@ -573,7 +591,7 @@ def simulate_affine(
     last = steps  # the last recorded sample
 
     if not np.max(np.abs(X0), initial=0.0) < divergence_bound:
-        return _trajectory(sys, loop, t[:0], R[:0], np.zeros(0), r[0][:0], w[0][:0], float(t[0]))
+        return trajectory_record(sys, loop, t[:0], R[:0], np.zeros(0), r[0][:0], w[0][:0], float(t[0]))
     with np.errstate(all="ignore"):  # past a divergence only; that block is discarded
         for k in range(0, steps, DIVERGENCE_CHECK_BLOCK):
             end = min(k + DIVERGENCE_CHECK_BLOCK, steps)
@@ -635,10 +653,10 @@ def simulate_affine(
                 R[steps, 4] = w1[steps] + d_fn(P[iE] + ec1[steps])
             record_v(v1)
     m = last + 1
-    return _trajectory(sys, loop, t[:m], R[:m], np.array(v_unsat[:m]), r[0][:m], w[0][:m], diverged_at)
+    return trajectory_record(sys, loop, t[:m], R[:m], np.array(v_unsat[:m]), r[0][:m], w[0][:m], diverged_at)
 
 
-def _trajectory(
+def trajectory_record(
     sys: AffineLoop,
     loop: ClosedLoop,
     t: np.ndarray,

@@ -65,13 +65,16 @@ import numpy as np
 from .affine_rk4 import (
     SCALAR_INTERNAL_TERMS,
     AffineLoop,
-    _rk4_linear,
-    _trajectory,
     affine_engine_problem,
     affine_loop,
+    fill_forcing,
     reaching_function_values,
+    rk4_linear_step,
     sample_times,
+    stage_constant_values,
     stage_profile,
+    stage_row_values,
+    trajectory_record,
 )
 from .compensator import compensator_zoh
 from .controllers import EGESOBC, LESOSMC, Controller, _SlidingModeController
@@ -650,13 +653,7 @@ def _block_constants(
 
     ``forcing`` is the row's forcing table per member (2, 3, 3, N); ``base`` and ``w`` are (b, N).
     """
-    e = forcing[1]
-    w1, w2, _ = w
-    c1 = base[0]
-    c2 = base[1] + e[0, 0] * w1
-    c3 = base[1] + e[1, 0] * w1 + e[1, 1] * w2
-    c4 = base[2] + e[2, 0] * w1 + e[2, 1] * w2 + e[2, 2] * w2
-    return c1, c2, c3, c4
+    return stage_constant_values(forcing[1], base, w)
 
 
 def _batched_tables(
@@ -664,7 +661,7 @@ def _batched_tables(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[np.ndarray]]:
     """:func:`~.affine_rk4.rk4_tables` for all members at once: Phi_4, G, the stacked stage rows
     Q and the forcing tables, per member (leading axis), by the same RK4 recursion
-    (:func:`~.affine_rk4._rk4_linear` on the stacked M) and the same products, member by member
+    (:func:`~.affine_rk4.rk4_linear_step` on the stacked M) and the same products, member by member
     one BLAS call each, so that every table equals the single run's.
 
     ``rows`` are the projection rows, each (N_members, N).
@@ -672,33 +669,24 @@ def _batched_tables(
     M = np.array([s.M for s in systems])
     size, N = M.shape[0], M.shape[1]
     zero = np.zeros((N, 1))
-    Phi = _rk4_linear(M, h, np.eye(N), (zero,) * 4)
+    Phi = rk4_linear_step(M, h, np.eye(N), (zero,) * 4)
     columns = []
     for B in (np.array([s.Bu for s in systems]), np.array([s.Bd for s in systems])):
         Bc = B[:, :, None]
         for i in range(4):
             f = tuple(Bc if j == i else zero for j in range(4))
-            columns.append(_rk4_linear(M, h, zero, f)[:, :, 0])
+            columns.append(rk4_linear_step(M, h, zero, f)[:, :, 0])
     G = np.stack(columns, axis=2)
-    hh = 0.5 * h
     stage_rows, forcing = [], []
     Bs = (np.array([s.Bu for s in systems]), np.array([s.Bd for s in systems]))
     for P in rows:
         PM = np.matmul(P[:, None, :], M)[:, 0]
         PM2 = np.matmul(PM[:, None, :], M)[:, 0]
         PM3 = np.matmul(PM2[:, None, :], M)[:, 0]
-        stage_rows.append(
-            np.stack([P, P + hh * PM, P + hh * (PM + hh * PM2), P + h * (PM + hh * (PM2 + hh * PM3))], axis=1)
-        )
+        stage_rows.append(np.stack(stage_row_values(P, PM, PM2, PM3, h), axis=1))
         table = np.zeros((2, 3, 3, size))
         for part, B in enumerate(Bs):
-            b0, b1, b2 = _bdot(P, B), _bdot(PM, B), _bdot(PM2, B)
-            table[part, 0, 0] = hh * b0  # (R2) h/2 P f_1
-            table[part, 1, 0] = hh * hh * b1  # (R3) h^2/4 P M f_1
-            table[part, 1, 1] = hh * b0  # (R3) h/2 P f_2
-            table[part, 2, 0] = h * hh * hh * b2  # (R4) h^3/4 P M^2 f_1
-            table[part, 2, 1] = h * hh * b1  # (R4) h^2/2 P M f_2
-            table[part, 2, 2] = h * b0  # (R4) h P f_3
+            fill_forcing(table[part], h, _bdot(P, B), _bdot(PM, B), _bdot(PM2, B))
         forcing.append(table)
     return Phi, G, np.concatenate(stage_rows, axis=1), forcing
 
@@ -912,7 +900,7 @@ def _run_continuous(
         diverged_at = float(t[m]) if m <= steps else None
         Ri = np.ascontiguousarray(R_all[:m, :, i])
         trajectories.append(
-            _trajectory(sys, loop, t[:m], Ri, V_all[:m, i].copy(), r3[0][:m], w_all[:m, i], diverged_at)
+            trajectory_record(sys, loop, t[:m], Ri, V_all[:m, i].copy(), r3[0][:m], w_all[:m, i], diverged_at)
         )
     return first_bad, trajectories
 
