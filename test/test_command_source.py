@@ -340,6 +340,8 @@ def test_a_stray_controller_is_refused_recorded_and_listed_by_analyze(
     n = len(run.run.t)
     assert n > 0.9 * duration / sc.step
     assert np.max(np.abs(run.run.y - ref.y[:n])) <= 1e-12
+    # The voltage analyze reads is the one applied (ground_truth's u_prev), not the stray one's.
+    assert np.max(np.abs(run.run.u[: n - 1] - ref.u[: n - 1])) <= 1e-12
     capsys.readouterr()
     report = tmp_path / "report.json"
     assert analyze.main([str(bag), "--json", str(report)]) == 0
