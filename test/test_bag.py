@@ -272,6 +272,38 @@ def test_sensor_only_bag_gives_the_core_indices(tmp_path: Path) -> None:
     assert not any(key.startswith("estimation_rms") for key in run.indices)
 
 
+@pytest.mark.parametrize("efforts", [True, False])
+def test_a_hardware_bag_takes_u_as_applied_whatever_published_command(tmp_path: Path, efforts: bool) -> None:
+    """A stray publisher's commands in the bag (refused by the bridge, recorded all the same):
+    with measurement's effort (the voltage held) the indices are the core's; without it u comes
+    from command, says so, and the stray values count."""
+    res, step = core_run()
+    period = round(step * 1e9)
+    topics = ("/measurement", "/setpoint", "/command", "/joint_states")
+    with Writer(tmp_path / "hw", version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        conn = {t: writer.add_connection(t, JOINT_STATE, typestore=TS) for t in topics}
+        for k in range(len(res.t)):
+            ns = k * period
+            u_prev = [res.u[k - 1] if k else 0.0] if efforts else []
+            writer.write(conn["/measurement"], ns, joint_state(ns, ["servo"], [res.y[k]], u_prev))
+            writer.write(conn["/setpoint"], ns, joint_state(ns, ["servo"], [res.r[k]]))
+            writer.write(conn["/command"], ns, joint_state(ns, ["motor"], effort=[res.u[k]]))
+            writer.write(conn["/command"], ns + 1, joint_state(ns, ["motor"], effort=[-3.0]))  # the stray
+            writer.write(conn["/joint_states"], ns, joint_state(ns, ["servo", "tip"], res.x[k, :2]))
+    run = analysis.analyze_bag(tmp_path / "hw", scenario="slfm")
+    truth = res.summary(load_scenario("slfm").transient_end)
+    assert f"command holds several voltages at {len(res.t)} stamps (more than one publisher)" in run.notes
+    if efforts:
+        np.testing.assert_array_equal(run.run.u[:-1], res.u[:-1])
+        assert run.run.u[-1] == res.u[-2]  # the last command is ambiguous: the voltage held before
+        for key in INDEX_KEYS:
+            if key != "control_ITAE":  # its last sample is the one above
+                assert math.isclose(run.indices[key], truth[key], rel_tol=0, abs_tol=1e-9), key
+    else:
+        assert "u from command (no finite effort in measurement)" in run.notes
+        assert np.all(run.run.u == -3.0)  # the last message of each stamp: the stray's
+
+
 def test_cli_table_markdown_csv_json_and_figures(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     res, step = core_run(1.0)
     write_record_style_bag(tmp_path / "a", res, step)

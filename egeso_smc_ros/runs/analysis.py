@@ -208,11 +208,32 @@ def _run_from_truth(contents: BagContents, sc: Scenario, timing: str, notes: lis
 
 
 def _run_from_measurement(contents: BagContents, sc: Scenario, notes: list[str]) -> LoopRun:
-    """A run from the sensor's view (a hardware bag): y measured, u commanded, r held."""
+    """A run from the sensor's view (a hardware bag): y measured, r held, u the voltage applied.
+
+    The effort of measurement k + 1 is the voltage the motor held over [t_k, t_k+1) (the bridge's
+    ``applied_voltage``), as ``ground_truth``'s u_prev in a simulated bag; the last sample keeps
+    its command. Without finite efforts, u is the command held: then every publisher of
+    ``command`` in the bag counts, a refused one too."""
     y_of = _first_values(contents, "measurement", "position")
     stamps = np.array(sorted(y_of), dtype=np.int64)
     r = hold_latest(_first_values(contents, "setpoint", "position"), stamps)
-    u = hold_latest(_first_values(contents, "command", "effort"), stamps)
+    commanded = hold_latest(_first_values(contents, "command", "effort"), stamps)
+    effort_of = {s: float(v[0]) for s, v in _latest(contents, "measurement", "effort").items() if len(v)}
+    applied = np.array([effort_of.get(int(s), math.nan) for s in stamps[1:]])
+    voltages_at: dict[int, set[float]] = {}
+    for m in contents.messages("command"):
+        if len(m.msg.effort):
+            voltages_at.setdefault(m.stamp_ns, set()).add(float(m.msg.effort[0]))
+    several = sum(len(v) > 1 for v in voltages_at.values())
+    if several:
+        notes.append(f"command holds several voltages at {several} stamps (more than one publisher)")
+    if len(applied) and np.all(np.isfinite(applied)):
+        # The last sample's voltage was never applied: its command, if that is unambiguous.
+        last = commanded[-1] if np.isfinite(commanded[-1]) and not several else applied[-1]
+        u = np.append(applied, last)
+    else:
+        u = commanded
+        notes.append("u from command (no finite effort in measurement)")
     known = ~np.isnan(r) & ~np.isnan(u)
     if np.count_nonzero(known) < 2:
         raise AnalysisError(f"bag {contents.path}: fewer than two samples with set point and command")
