@@ -96,6 +96,79 @@ def test_each_message_comes_with_the_gid_the_graph_lists_for_its_publisher(ros_d
         rclpy.try_shutdown(context=ctx)
 
 
+@pytest.mark.ros
+def test_the_sole_publishers_messages_go_on_at_once_and_a_second_one_is_never_taken_for_it(
+    ros_domain: int,
+) -> None:
+    """While the accepted publisher is the only one matched its messages go on from the doorbell
+    (``direct``); once a second one matches, every message is attributed to its real sender,
+    none delivered twice or lost."""
+    import rclpy
+    from rclpy.qos import QoSProfile
+    from sensor_msgs.msg import JointState
+
+    from egeso_smc_ros.nodes.command_source import SourceTaggedSubscription, publisher_names
+    from egeso_smc_ros.nodes.messages import JointReader, joint_state
+    from egeso_smc_ros.nodes.runner import loop_executor
+
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx, args=[])
+    try:
+        reader = rclpy.create_node("reader", context=ctx, start_parameter_services=False)
+        first = rclpy.create_node("first", context=ctx, start_parameter_services=False)
+        qos = QoSProfile(depth=100)
+        got: list[tuple[float, bytes]] = []
+        decode = JointReader(("motor",))
+        tagged = SourceTaggedSubscription(
+            reader,
+            JointState,
+            "/sole",
+            lambda data, gid: got.append((decode.read_one(decode.decode(data), "effort"), gid)),
+            qos,
+        )
+        executor = loop_executor(ctx)
+        executor.add_node(reader)
+
+        def spin_until(done, what: str) -> None:
+            end = time.monotonic() + 10.0
+            while not done():
+                assert time.monotonic() < end, what
+                executor.spin_once(timeout_sec=0.01)
+                tagged.poll()
+
+        pub_first = first.create_publisher(JointState, "/sole", qos)
+        spin_until(lambda: tagged.subscription.get_publisher_count() == 1, "first publisher")
+        sent: list[tuple[float, str]] = []
+
+        def send(publisher, name: str, u: float) -> None:
+            publisher.publish(joint_state(len(sent) + 1, ("motor",), effort=(u,)))
+            sent.append((u, name))
+            executor.spin_once(timeout_sec=0.01)
+
+        send(pub_first, "/first", 0.0)
+        spin_until(lambda: got, "the first message")
+        tagged.sole = got[0][1]  # as the gate does once the first publisher is the source
+        for i in range(1, 100):
+            send(pub_first, "/first", float(i))
+        spin_until(lambda: len(got) == len(sent), "the first publisher's messages")
+        assert tagged.direct > 50  # went on from the doorbell
+        second = rclpy.create_node("second", context=ctx, start_parameter_services=False)
+        pub_second = second.create_publisher(JointState, "/sole", qos)
+        spin_until(lambda: tagged.subscription.get_publisher_count() == 2, "second publisher")
+        for i in range(100, 300):
+            if i % 2:
+                send(pub_second, "/second", float(i))
+            else:
+                send(pub_first, "/first", float(i))
+        spin_until(lambda: len(got) == len(sent), "every message")
+        names = publisher_names(reader, "/sole")
+        assert sorted((u, names[gid]) for u, gid in got) == sorted(sent)
+        tagged.destroy()
+        executor.shutdown(timeout_sec=1.0)
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
 # ---------------------------------------------------------------- two controllers, real time
 @pytest.fixture(scope="module")
 def probe(ros_domain: int) -> Iterator[Probe]:

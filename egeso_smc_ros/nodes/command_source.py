@@ -255,13 +255,15 @@ class SourceTaggedSubscription:
             self._delivered.popitem(last=False)
         self.callback(data, gid)
 
-    def _sole_matched(self) -> bool:
+    def sole_matched(self) -> bool:
+        """Whether the doorbell's bytes may go on at once as ``sole``'s; also what observes the
+        matched count (called with every message and once a period by the node)."""
         if self.subscription.get_publisher_count() != 1:
             self._verified = False
         return self._verified and self.sole is not None
 
     def _on_doorbell(self, data: bytes) -> None:
-        if self._sole_matched():
+        if self.sole_matched():
             self.direct += 1
             self._deliver(data, self.sole)  # type: ignore[arg-type]
             self.poll()
@@ -293,7 +295,7 @@ class SourceTaggedSubscription:
             elif not self._verified:
                 self._verified = self.subscription.get_publisher_count() == 1
             self._deliver(data, gid)
-        self._sole_matched()  # a matched count other than 1 seen between messages counts too
+        self.sole_matched()  # a matched count other than 1 seen between messages counts too
         self.owed = max(0, self.owed - taken)
         return taken
 
@@ -391,9 +393,12 @@ class CommandGate:
         return self.known_name(gid) or f"gid {gid.hex()}"
 
     def poll(self) -> None:
-        """Take what the doorbell announced too early (called once a period)."""
+        """Once a period: take what the doorbell announced too early, and look at the matched
+        count (a source that leaves and another that matches between two messages is seen)."""
         if self.tagged.owed:
             self.tagged.poll()
+        else:
+            self.tagged.sole_matched()
 
     def owner_gone(self) -> bool:
         """The source sent nothing for ``silence`` s, or has left the graph (asked at most ten
