@@ -47,7 +47,6 @@ import json
 import math
 import os
 import re
-import sys
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -62,7 +61,7 @@ from ..core.errors import ConfigurationError
 from ..core.scenario import Scenario, find_scenario, parse_scenario
 from ..core.simulation import ClosedLoop
 from ..core.uncertainty import Uncertainty
-from .progress import wanted
+from .progress import StatusLine
 
 #: Version of the chunk and manifest layout.
 FORMAT = 1
@@ -576,7 +575,7 @@ def write_summaries(
 # --- progress -------------------------------------------------------------------------------------
 
 
-class ChunkProgress:
+class ChunkProgress(StatusLine):
     """``sweep  12/40 chunks  1200/4000 runs  30 %  210 runs/s  eta 13 s`` in place, on a
     terminal only (:func:`~.progress.wanted`: silent in a pipe, a file or CI)."""
 
@@ -588,13 +587,11 @@ class ChunkProgress:
         stream: IO[str] | None = None,
         enabled: bool | None = None,
     ) -> None:
+        super().__init__(stream, enabled)
         self.chunks, self.runs, self.label = chunks, runs, label
-        self.stream = stream if stream is not None else sys.stderr
-        self.enabled = wanted(self.stream) if enabled is None else enabled
         self.done_chunks = 0
         self.done_runs = 0
         self._t0 = time.monotonic()
-        self._width = 0
 
     def update(self, chunk_runs: int) -> None:
         self.done_chunks += 1
@@ -610,15 +607,7 @@ class ChunkProgress:
         )
         if rate > 0:
             text += f"  {rate:.0f} runs/s  eta {(self.runs - self.done_runs) / rate:.0f} s"
-        self.stream.write("\r" + text.ljust(self._width))
-        self.stream.flush()
-        self._width = len(text)
-
-    def close(self) -> None:
-        if self.enabled and self._width:
-            self.stream.write("\r" + " " * self._width + "\r")
-            self.stream.flush()
-            self._width = 0
+        self.show(text)
 
 
 def stats_of(results: Sequence[ChunkResult]) -> dict[str, float]:
