@@ -84,7 +84,12 @@ from .plant import INTERNAL_TERMS, LinearPlant
 from .profiles import Profile
 from .result import SimulationResult
 from .sensor import Sensor
-from .simulation import DIVERGENCE_BOUND, SIMULATION_MODES, ClosedLoop, continuous_closed_loop
+from .simulation import (
+    DIVERGENCE_BOUND,
+    ClosedLoop,
+    check_run_arguments,
+    continuous_closed_loop,
+)
 
 if TYPE_CHECKING:
     from .scenario import Scenario
@@ -580,14 +585,7 @@ def simulate_batch(
         equals ``simulate(member_loop(loops[i], s_i), horizon, dt, mode,
         sensor=member_sensor(c_i, d_i))`` to round-off.
     """
-    if mode not in SIMULATION_MODES:
-        raise ConfigurationError(f"mode: unknown {mode!r} (known: {', '.join(SIMULATION_MODES)})")
-    if not (np.isfinite(dt) and dt > 0):
-        raise ConfigurationError(f"step: must be positive and finite, got {dt}")
-    if not (np.isfinite(horizon) and horizon > 0):
-        raise ConfigurationError(f"horizon: must be positive and finite, got {horizon}")
-    if int(plant_substeps) < 1:
-        raise ConfigurationError(f"plant_substeps: must be >= 1, got {plant_substeps}")
+    check_run_arguments(horizon, dt, mode, plant_substeps)
     if int(block) < 1:
         raise ConfigurationError(f"block: must be >= 1, got {block}")
     loops = list(loops)

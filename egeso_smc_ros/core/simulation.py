@@ -157,6 +157,19 @@ def continuous_closed_loop(
     return evaluate, np.concatenate([x, z, zeta])
 
 
+def check_run_arguments(horizon: float, dt: float, mode: str, plant_substeps: int) -> None:
+    """The arguments every run shares (this module's and the batch engine's): one line naming
+    the bad one."""
+    if mode not in SIMULATION_MODES:
+        raise ConfigurationError(f"mode: unknown {mode!r} (known: {', '.join(SIMULATION_MODES)})")
+    if not (np.isfinite(dt) and dt > 0):
+        raise ConfigurationError(f"step: must be positive and finite, got {dt}")
+    if not (np.isfinite(horizon) and horizon > 0):
+        raise ConfigurationError(f"horizon: must be positive and finite, got {horizon}")
+    if int(plant_substeps) < 1:
+        raise ConfigurationError(f"plant_substeps: must be >= 1, got {plant_substeps}")
+
+
 def simulate(
     loop: ClosedLoop,
     horizon: float,
@@ -193,14 +206,7 @@ def simulate(
         Samples at t_k = k dt, k = 0..round(horizon / dt); on divergence the run stops and
         ``diverged_at`` holds the time of the first sample that left the finite range.
     """
-    if mode not in SIMULATION_MODES:
-        raise ConfigurationError(f"mode: unknown {mode!r} (known: {', '.join(SIMULATION_MODES)})")
-    if not (np.isfinite(dt) and dt > 0):
-        raise ConfigurationError(f"step: must be positive and finite, got {dt}")
-    if not (np.isfinite(horizon) and horizon > 0):
-        raise ConfigurationError(f"horizon: must be positive and finite, got {horizon}")
-    if int(plant_substeps) < 1:
-        raise ConfigurationError(f"plant_substeps: must be >= 1, got {plant_substeps}")
+    check_run_arguments(horizon, dt, mode, plant_substeps)
     if engine not in SIMULATION_ENGINES:
         raise ConfigurationError(f"engine: unknown {engine!r} (known: {', '.join(SIMULATION_ENGINES)})")
     if engine == "affine" and mode != "continuous":
