@@ -249,20 +249,31 @@ def test_independent_bag_gives_the_core_indices(tmp_path: Path) -> None:
     )
 
 
-def test_sensor_only_bag_gives_the_core_indices(tmp_path: Path) -> None:
-    """A hardware bag has no ground truth: y from measurement, alpha from joint_states."""
-    res, step = core_run()
+def write_hardware_bag(
+    path: Path, res: SimulationResult, step: float, efforts: bool = True, stray: float | None = None
+) -> None:
+    """A bag as the hardware bridge's loop records it (no ground truth) of the core's run ``res``:
+    measurement (with the voltage held as effort, if ``efforts``), setpoint, command (and, with
+    ``stray``, a second publisher's voltage at every stamp, after the controller's), joint_states."""
     period = round(step * 1e9)
     topics = ("/measurement", "/setpoint", "/command", "/joint_states")
-    with Writer(tmp_path / "hw", version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
         conn = {t: writer.add_connection(t, JOINT_STATE, typestore=TS) for t in topics}
         for k in range(len(res.t)):
             ns = k * period
-            u_prev = res.u[k - 1] if k else 0.0
-            writer.write(conn["/measurement"], ns, joint_state(ns, ["servo"], [res.y[k]], [u_prev]))
+            u_prev = [res.u[k - 1] if k else 0.0] if efforts else []
+            writer.write(conn["/measurement"], ns, joint_state(ns, ["servo"], [res.y[k]], u_prev))
             writer.write(conn["/setpoint"], ns, joint_state(ns, ["servo"], [res.r[k]]))
             writer.write(conn["/command"], ns, joint_state(ns, ["motor"], effort=[res.u[k]]))
+            if stray is not None:
+                writer.write(conn["/command"], ns + 1, joint_state(ns, ["motor"], effort=[stray]))
             writer.write(conn["/joint_states"], ns, joint_state(ns, ["servo", "tip"], res.x[k, :2]))
+
+
+def test_sensor_only_bag_gives_the_core_indices(tmp_path: Path) -> None:
+    """A hardware bag has no ground truth: y from measurement, alpha from joint_states."""
+    res, step = core_run()
+    write_hardware_bag(tmp_path / "hw", res, step)
     run = analysis.analyze_bag(tmp_path / "hw", scenario="slfm")
     truth = res.summary(load_scenario("slfm").transient_end)
     assert any("no ground_truth" in note for note in run.notes)
@@ -278,18 +289,7 @@ def test_a_hardware_bag_takes_u_as_applied_whatever_published_command(tmp_path: 
     with measurement's effort (the voltage held) the indices are the core's; without it u comes
     from command, says so, and the stray values count."""
     res, step = core_run()
-    period = round(step * 1e9)
-    topics = ("/measurement", "/setpoint", "/command", "/joint_states")
-    with Writer(tmp_path / "hw", version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-        conn = {t: writer.add_connection(t, JOINT_STATE, typestore=TS) for t in topics}
-        for k in range(len(res.t)):
-            ns = k * period
-            u_prev = [res.u[k - 1] if k else 0.0] if efforts else []
-            writer.write(conn["/measurement"], ns, joint_state(ns, ["servo"], [res.y[k]], u_prev))
-            writer.write(conn["/setpoint"], ns, joint_state(ns, ["servo"], [res.r[k]]))
-            writer.write(conn["/command"], ns, joint_state(ns, ["motor"], effort=[res.u[k]]))
-            writer.write(conn["/command"], ns + 1, joint_state(ns, ["motor"], effort=[-3.0]))  # the stray
-            writer.write(conn["/joint_states"], ns, joint_state(ns, ["servo", "tip"], res.x[k, :2]))
+    write_hardware_bag(tmp_path / "hw", res, step, efforts, stray=-3.0)
     run = analysis.analyze_bag(tmp_path / "hw", scenario="slfm")
     truth = res.summary(load_scenario("slfm").transient_end)
     assert f"command holds several voltages at {len(res.t)} stamps (more than one publisher)" in run.notes
