@@ -212,6 +212,24 @@ class TwoControllers:
             JointState, f"{ns}/measurement", answer, loop_qos(True, depth=100)
         )
 
+    def second_joins(
+        self, reached: list[float], role: str, procs: Processes, settle: float
+    ) -> tuple[dict[str, str], list[float]]:
+        """``controller`` alone until ``reached`` (the voltages that reached the plant, in order)
+        shows it, then both for ``settle`` s: the first report of ``role`` refusing the second,
+        and what reached the plant from the second's start on."""
+        self.on.add("controller")
+        self.probe.spin_until(
+            lambda: reached.count(U_FIRST) > 200, 60.0, "the first controller's voltage", procs
+        )
+        both, mark = time.monotonic(), len(reached)
+        self.on.add("controller_2")
+        values = self.probe.spin_until(
+            lambda: refusal_reported(self.probe, role, both), 10.0, "the refusal on /diagnostics", procs
+        )
+        self.probe.spin_for(settle, procs)
+        return values, reached[mark:]
+
     def leave(self, name: str) -> None:
         """The controller stops and its node leaves the graph."""
         self.on.discard(name)
@@ -259,19 +277,7 @@ def test_the_bridge_forwards_only_the_first_controller_until_it_leaves_and_a_res
     try:
         procs.start_node("hardware_bridge", args)
         procs.start_node("fake_driver", args)
-        controllers.on.add("controller")
-        probe.spin_until(lambda: held.count(U_FIRST) > 200, 60.0, "the first controller's voltage", procs)
-        both = time.monotonic()
-        mark = len(held)
-        controllers.on.add("controller_2")
-        values = probe.spin_until(
-            lambda: refusal_reported(probe, "hardware_bridge", both),
-            10.0,
-            "the refusal on /diagnostics",
-            procs,
-        )
-        probe.spin_for(1.5, procs)
-        with_both = held[mark:]
+        values, with_both = controllers.second_joins(held, "hardware_bridge", procs, 1.5)
         assert with_both.count(U_FIRST) > 300, "the accepted source was disturbed"
         assert U_SECOND not in with_both, "the second controller's voltage reached the driver"
         assert values["command_source"] == "/controller" and values["refused_sources"] == "/controller_2"
@@ -327,20 +333,9 @@ def test_the_simulator_in_real_time_applies_only_the_first_controller(probe: Pro
     procs = Processes(tmp_path)
     try:
         procs.start_node("plant_simulator", args)
-        controllers.on.add("controller")
-        probe.spin_until(lambda: applied.count(U_FIRST) > 200, 60.0, "the first controller's voltage", procs)
-        both = time.monotonic()
-        mark = len(applied)
-        controllers.on.add("controller_2")
-        values = probe.spin_until(
-            lambda: refusal_reported(probe, "plant_simulator", both),
-            10.0,
-            "the refusal on /diagnostics",
-            procs,
-        )
-        probe.spin_for(1.0, procs)
-        assert applied[mark:].count(U_FIRST) > 200, "the accepted source was disturbed"
-        assert U_SECOND not in applied[mark:], "the second controller's voltage was applied"
+        values, with_both = controllers.second_joins(applied, "plant_simulator", procs, 1.0)
+        assert with_both.count(U_FIRST) > 200, "the accepted source was disturbed"
+        assert U_SECOND not in with_both, "the second controller's voltage was applied"
         assert values["command_source"] == "/controller"
         assert "command from /controller_2 refused" in procs.log("plant_simulator")
         procs.check_alive()
