@@ -11,6 +11,7 @@ from __future__ import annotations
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -41,59 +42,98 @@ def test_the_first_publisher_is_the_source_and_the_others_are_refused_and_counte
 
 
 # ---------------------------------------------------------------- the tagged take, in one process
+class TaggedReader:
+    """A node ``reader`` of a context of its own with a :class:`SourceTaggedSubscription` on
+    ``topic`` that records (effort, publisher GID) of each message in ``got``, spun on the loop
+    executor; publishers on other nodes of the context record what they ``send`` in ``sent``."""
+
+    def __init__(self, topic: str) -> None:
+        import rclpy
+        from rclpy.qos import QoSProfile
+        from sensor_msgs.msg import JointState
+
+        from egeso_smc_ros.nodes.command_source import SourceTaggedSubscription
+        from egeso_smc_ros.nodes.messages import JointReader
+        from egeso_smc_ros.nodes.runner import loop_executor
+
+        self.topic, self.qos = topic, QoSProfile(depth=100)
+        self.ctx = rclpy.context.Context()
+        rclpy.init(context=self.ctx, args=[])
+        self.reader = self.node("reader")
+        self.got: list[tuple[float, bytes]] = []
+        self.sent: list[tuple[float, str]] = []
+        decode = JointReader(("motor",))
+        self.tagged = SourceTaggedSubscription(
+            self.reader,
+            JointState,
+            topic,
+            lambda data, gid: self.got.append((decode.read_one(decode.decode(data), "effort"), gid)),
+            self.qos,
+        )
+        self.executor = loop_executor(self.ctx)
+        self.executor.add_node(self.reader)
+
+    def node(self, name: str, namespace: str = "") -> Any:
+        import rclpy
+
+        return rclpy.create_node(name, namespace=namespace, context=self.ctx, start_parameter_services=False)
+
+    def publisher(self, node: Any) -> Any:
+        from sensor_msgs.msg import JointState
+
+        return node.create_publisher(JointState, self.topic, self.qos)
+
+    def send(self, publisher: Any, name: str, u: float) -> None:
+        from egeso_smc_ros.nodes.messages import joint_state
+
+        publisher.publish(joint_state(len(self.sent) + 1, ("motor",), effort=(u,)))
+        self.sent.append((u, name))
+        self.executor.spin_once(timeout_sec=0.01)
+
+    def spin_until(self, done: Any, what: str) -> None:
+        end = time.monotonic() + 10.0
+        while not done():
+            assert time.monotonic() < end, what
+            self.executor.spin_once(timeout_sec=0.01)
+            self.tagged.poll()
+
+    def names(self) -> dict[bytes, str]:
+        from egeso_smc_ros.nodes.command_source import publisher_names
+
+        return publisher_names(self.reader, self.topic)
+
+    def close(self) -> None:
+        import rclpy
+
+        self.tagged.destroy()
+        self.executor.shutdown(timeout_sec=1.0)
+        rclpy.try_shutdown(context=self.ctx)
+
+
 @pytest.mark.ros
 def test_each_message_comes_with_the_gid_the_graph_lists_for_its_publisher(ros_domain: int) -> None:
-    import rclpy
-    from rclpy.qos import QoSProfile
-    from sensor_msgs.msg import JointState
-
-    from egeso_smc_ros.nodes.command_source import SourceTaggedSubscription, publisher_names
-    from egeso_smc_ros.nodes.messages import JointReader, joint_state
-    from egeso_smc_ros.nodes.runner import loop_executor
-
-    ctx = rclpy.context.Context()
-    rclpy.init(context=ctx, args=[])
+    rig = TaggedReader("/arm/command")
     try:
-        reader = rclpy.create_node("reader", context=ctx, start_parameter_services=False)
-        first = rclpy.create_node("first", namespace="/arm", context=ctx, start_parameter_services=False)
-        second = rclpy.create_node("second", context=ctx, start_parameter_services=False)
-        qos = QoSProfile(depth=100)
-        got: list[tuple[float, bytes]] = []
-        decode = JointReader(("motor",))
-        tagged = SourceTaggedSubscription(
-            reader,
-            JointState,
-            "/arm/command",
-            lambda data, gid: got.append((decode.read_one(decode.decode(data), "effort"), gid)),
-            qos,
-        )
         publishers = {
-            "/arm/first": first.create_publisher(JointState, "/arm/command", qos),
-            "/second": second.create_publisher(JointState, "/arm/command", qos),
+            "/arm/first": rig.publisher(rig.node("first", "/arm")),
+            "/second": rig.publisher(rig.node("second")),
         }
-        executor = loop_executor(ctx)
-        executor.add_node(reader)
-        end = time.monotonic() + 10.0
-        while reader.count_publishers("/arm/command") < 2 or tagged.subscription.get_publisher_count() < 2:
-            assert time.monotonic() < end, "publishers not discovered"
-            executor.spin_once(timeout_sec=0.01)
-        sent = []
+        rig.spin_until(
+            lambda: (
+                rig.reader.count_publishers("/arm/command") >= 2
+                and rig.tagged.subscription.get_publisher_count() >= 2
+            ),
+            "publishers discovered",
+        )
         for i in range(200):
             name = "/arm/first" if i % 3 else "/second"
-            u = float(i)
-            publishers[name].publish(joint_state(i + 1, ("motor",), effort=(u,)))
-            sent.append((u, name))
-            executor.spin_once(timeout_sec=0.01)
-        while len(got) < len(sent) and time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.01)
-            tagged.poll()
-        names = publisher_names(reader, "/arm/command")
+            rig.send(publishers[name], name, float(i))
+        rig.spin_until(lambda: len(rig.got) >= len(rig.sent), "every message")
+        names = rig.names()
         assert sorted(names.values()) == ["/arm/first", "/second"]
-        assert [(u, names[gid]) for u, gid in got] == sent
-        tagged.destroy()
-        executor.shutdown(timeout_sec=1.0)
+        assert [(u, names[gid]) for u, gid in rig.got] == rig.sent
     finally:
-        rclpy.try_shutdown(context=ctx)
+        rig.close()
 
 
 @pytest.mark.ros
@@ -103,70 +143,29 @@ def test_the_sole_publishers_messages_go_on_at_once_and_a_second_one_is_never_ta
     """While the accepted publisher is the only one matched its messages go on from the doorbell
     (``direct``); once a second one matches, every message is attributed to its real sender,
     none delivered twice or lost."""
-    import rclpy
-    from rclpy.qos import QoSProfile
-    from sensor_msgs.msg import JointState
-
-    from egeso_smc_ros.nodes.command_source import SourceTaggedSubscription, publisher_names
-    from egeso_smc_ros.nodes.messages import JointReader, joint_state
-    from egeso_smc_ros.nodes.runner import loop_executor
-
-    ctx = rclpy.context.Context()
-    rclpy.init(context=ctx, args=[])
+    rig = TaggedReader("/sole")
     try:
-        reader = rclpy.create_node("reader", context=ctx, start_parameter_services=False)
-        first = rclpy.create_node("first", context=ctx, start_parameter_services=False)
-        qos = QoSProfile(depth=100)
-        got: list[tuple[float, bytes]] = []
-        decode = JointReader(("motor",))
-        tagged = SourceTaggedSubscription(
-            reader,
-            JointState,
-            "/sole",
-            lambda data, gid: got.append((decode.read_one(decode.decode(data), "effort"), gid)),
-            qos,
-        )
-        executor = loop_executor(ctx)
-        executor.add_node(reader)
-
-        def spin_until(done, what: str) -> None:
-            end = time.monotonic() + 10.0
-            while not done():
-                assert time.monotonic() < end, what
-                executor.spin_once(timeout_sec=0.01)
-                tagged.poll()
-
-        pub_first = first.create_publisher(JointState, "/sole", qos)
-        spin_until(lambda: tagged.subscription.get_publisher_count() == 1, "first publisher")
-        sent: list[tuple[float, str]] = []
-
-        def send(publisher, name: str, u: float) -> None:
-            publisher.publish(joint_state(len(sent) + 1, ("motor",), effort=(u,)))
-            sent.append((u, name))
-            executor.spin_once(timeout_sec=0.01)
-
-        send(pub_first, "/first", 0.0)
-        spin_until(lambda: got, "the first message")
-        tagged.sole = got[0][1]  # as the gate does once the first publisher is the source
+        pub_first = rig.publisher(rig.node("first"))
+        rig.spin_until(lambda: rig.tagged.subscription.get_publisher_count() == 1, "first publisher")
+        rig.send(pub_first, "/first", 0.0)
+        rig.spin_until(lambda: rig.got, "the first message")
+        rig.tagged.sole = rig.got[0][1]  # as the gate does once the first publisher is the source
         for i in range(1, 100):
-            send(pub_first, "/first", float(i))
-        spin_until(lambda: len(got) == len(sent), "the first publisher's messages")
-        assert tagged.direct > 50  # went on from the doorbell
-        second = rclpy.create_node("second", context=ctx, start_parameter_services=False)
-        pub_second = second.create_publisher(JointState, "/sole", qos)
-        spin_until(lambda: tagged.subscription.get_publisher_count() == 2, "second publisher")
+            rig.send(pub_first, "/first", float(i))
+        rig.spin_until(lambda: len(rig.got) == len(rig.sent), "the first publisher's messages")
+        assert rig.tagged.direct > 50  # went on from the doorbell
+        pub_second = rig.publisher(rig.node("second"))
+        rig.spin_until(lambda: rig.tagged.subscription.get_publisher_count() == 2, "second publisher")
         for i in range(100, 300):
             if i % 2:
-                send(pub_second, "/second", float(i))
+                rig.send(pub_second, "/second", float(i))
             else:
-                send(pub_first, "/first", float(i))
-        spin_until(lambda: len(got) == len(sent), "every message")
-        names = publisher_names(reader, "/sole")
-        assert sorted((u, names[gid]) for u, gid in got) == sorted(sent)
-        tagged.destroy()
-        executor.shutdown(timeout_sec=1.0)
+                rig.send(pub_first, "/first", float(i))
+        rig.spin_until(lambda: len(rig.got) == len(rig.sent), "every message")
+        names = rig.names()
+        assert sorted((u, names[gid]) for u, gid in rig.got) == sorted(rig.sent)
     finally:
-        rclpy.try_shutdown(context=ctx)
+        rig.close()
 
 
 # ---------------------------------------------------------------- two controllers, real time
