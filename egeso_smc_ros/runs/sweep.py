@@ -434,24 +434,23 @@ def merge(out: Path, chunks: Sequence[Chunk]) -> tuple[Path, Path]:
 
     parquet, csv = out / "runs.parquet", out / "runs.csv"
 
-    def streamed(writer_class: Any) -> Callable[[Path], None]:
-        def write(tmp: Path) -> None:
-            writer = None
+    def write_both(tmp_parquet: Path) -> None:
+        def write_rows(tmp_csv: Path) -> None:  # one pass over the chunks for both files
+            writers: list[Any] = []
             try:
                 for table in read_chunks(out, chunks):
-                    if writer is None:
-                        writer = writer_class(tmp, table.schema)
-                    writer.write_table(table)
+                    if not writers:
+                        writers = [pq.ParquetWriter(tmp_parquet, table.schema)]
+                        writers.append(pcsv.CSVWriter(tmp_csv, table.schema))
+                    for writer in writers:
+                        writer.write_table(table)
             finally:
-                if writer is not None:
+                for writer in writers:
                     writer.close()
 
-        return write
+        write_atomic(csv, write_rows)
 
-    write_parquet, write_csv = streamed(pq.ParquetWriter), streamed(pcsv.CSVWriter)
-
-    write_atomic(parquet, write_parquet)
-    write_atomic(csv, write_csv)
+    write_atomic(parquet, write_both)
     return parquet, csv
 
 
