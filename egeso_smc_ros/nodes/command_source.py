@@ -93,6 +93,12 @@ class CommandSource:
         return sum(self.refused.values())
 
 
+def publisher_gids(node: Node, topic: str) -> set[bytes]:
+    """The GIDs of every publisher of ``topic`` in the graph, its node's name known or not."""
+    infos = node.get_publishers_info_by_topic(node.resolve_topic_name(topic))
+    return {bytes(info.endpoint_gid[:GID_SIZE]) for info in infos}
+
+
 def publisher_names(node: Node, topic: str) -> dict[bytes, str]:
     """The publishers of ``topic`` (resolved in the node's namespace) by GID: the node's full
     name as the graph knows it."""
@@ -356,6 +362,8 @@ class CommandGate:
             self.node.get_logger().info(gone)
             self.source.release()
         admission = self.source.admit(gid)
+        if admission is Admission.TAKEN:
+            self._owner_in_graph, self._graph_checked = True, -math.inf  # a new source, just seen
         self.tagged.sole = self.source.owner
         if admission is Admission.ACCEPTED or admission is Admission.TAKEN:
             self._owner_heard = time.monotonic()
@@ -408,7 +416,8 @@ class CommandGate:
             return True
         if now - self._graph_checked >= 0.1:
             self._graph_checked = now
-            self._owner_in_graph = self.source.owner in publisher_names(self.node, self.topic)
+            # By GID: a node whose name the graph has not matched yet is in the graph all the same.
+            self._owner_in_graph = self.source.owner in publisher_gids(self.node, self.topic)
         return not self._owner_in_graph
 
     def release(self, only_if_gone: bool) -> str:
