@@ -365,7 +365,7 @@ def test_a_stray_controller_is_refused_recorded_and_listed_by_analyze(
     from egeso_smc_ros.core.simulation import simulate
     from egeso_smc_ros.runs import analysis, closed_loop
 
-    duration = 10.0  # s of sim time: several s of wall time after the stray controller is up
+    duration = 20.0  # s of sim time: several s of wall time after the stray controller is up, loaded or not
     overlay = closed_loop._overlay(
         tmp_path, str(find_scenario("slfm")), "proposed", "lockstep", duration, None
     )
