@@ -8,6 +8,7 @@ nodes publish, and the log lines.
 
 from __future__ import annotations
 
+import re
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -242,6 +243,17 @@ class TwoControllers:
             self.leave(name)
 
 
+def named_log(log: str) -> str:
+    """The node's log with each publisher it first named by GID (its name not yet in the graph)
+    replaced by the name it gave later (``command publisher gid <hex> is <name>``)."""
+    for gid, name in re.findall(r"command publisher gid ([0-9a-f]+) is (\S+)", log):
+        log = log.replace(f"gid {gid}", name)
+    return log
+
+
+REFUSAL = "command from /controller_2 refused: /controller is the command source"
+
+
 def refusal_reported(probe: Probe, role: str, since: float) -> dict[str, str] | None:
     for status in probe.statuses(role, since):
         if status.level == 2 and "refused commands from /controller_2" in status.message:
@@ -282,8 +294,7 @@ def test_the_bridge_forwards_only_the_first_controller_until_it_leaves_and_a_res
         assert values["command_source"] == "/controller" and values["refused_sources"] == "/controller_2"
         refused = int(probe.latest("hardware_bridge")["refused_commands"])  # a report <= 1 s old
         assert 100 < refused <= controllers.sent["controller_2"], (refused, controllers.sent)
-        log = procs.log("hardware_bridge")
-        assert "command from /controller_2 refused: /controller is the command source" in log
+        assert REFUSAL in named_log(procs.log("hardware_bridge"))
         # While the source still publishes, a reset keeps it.
         answer = probe.call(reset, Trigger.Request())
         assert "command source /controller kept (still publishing)" in answer.message
@@ -336,7 +347,7 @@ def test_the_simulator_in_real_time_applies_only_the_first_controller(probe: Pro
         assert with_both.count(U_FIRST) > 200, "the accepted source was disturbed"
         assert U_SECOND not in with_both, "the second controller's voltage was applied"
         assert values["command_source"] == "/controller"
-        assert "command from /controller_2 refused" in procs.log("plant_simulator")
+        assert REFUSAL in named_log(procs.log("plant_simulator"))
         procs.check_alive()
     finally:
         procs.stop()
@@ -393,9 +404,7 @@ def test_a_stray_controller_is_refused_recorded_and_listed_by_analyze(
         time.sleep(1.5)  # the last reports into the bag
     finally:
         procs.stop()
-    assert "command from /controller_2 refused: /controller is the command source" in procs.log(
-        "plant_simulator"
-    )
+    assert REFUSAL in named_log(procs.log("plant_simulator"))
     run = analysis.analyze_bag(bag)
     refusals = [f for f in run.faults if f.level == "ERROR" and "/controller_2" in f.message]
     assert refusals and refusals[0].node == "egeso_smc_ros: plant_simulator", run.faults

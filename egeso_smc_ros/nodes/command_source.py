@@ -351,6 +351,7 @@ class CommandGate:
         self._names: dict[bytes, str] = {}
         self._looked_up = -math.inf
         self._unannounced: dict[bytes, tuple[Admission, float]] = {}
+        self._announced_unnamed: set[bytes] = set()  # said by GID: its name is said once known
         self._refused_reported = 0
         self.tagged = SourceTaggedSubscription(node, msg_type, topic, self._on_message, qos)
         self.subscription = self.tagged.subscription
@@ -378,6 +379,8 @@ class CommandGate:
         if self.known_name(gid) is None and time.monotonic() - since < NAME_WAIT:
             return  # at one of its next messages
         del self._unannounced[gid]
+        if self.known_name(gid) is None:
+            self._announced_unnamed.add(gid)
         if admission is Admission.TAKEN:
             self.node.get_logger().info(f"command source: {self.name(gid)} (other publishers are refused)")
             return
@@ -392,6 +395,9 @@ class CommandGate:
         if gid not in self._names and time.monotonic() - self._looked_up >= NAME_LOOKUP_PERIOD:
             self._looked_up = time.monotonic()
             self._names.update(publisher_names(self.node, self.topic))
+            for named in self._announced_unnamed & self._names.keys():
+                self._announced_unnamed.discard(named)
+                self.node.get_logger().info(f"command publisher gid {named.hex()} is {self._names[named]}")
         return self._names.get(gid)
 
     def name(self, gid: bytes | None) -> str:
