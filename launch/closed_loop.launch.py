@@ -17,6 +17,13 @@ and parameters either way.
 SRV02 and its flexible link (urdf/srv02_flexible_link.urdf, joints `servo` and `tip`) as
 `robot_description`, in the same namespace, so that RViz or Foxglove show the arm moving from
 `joint_states` (with `timing:=lockstep` the stamps are sim time: set RViz's use_sim_time).
+Where robot_state_publisher is not installed, the launch fails before starting anything, with
+one line saying what to install (a user who asked for it would otherwise miss it in the log).
+
+`namespace:=arm1` puts every node in /arm1, and /clock with them (remapped to the relative
+`clock`, i.e. /arm1/clock): lockstep sim time is one arm's own, and two lockstep arms on one
+/clock would each see the other's time. /diagnostics stays global (the aggregator's topic); each
+status is named with its namespace.
 
 DDS discovery stays on this computer (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) unless the
 variable is set: `ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET ros2 launch ...` opens it to the network.
@@ -28,11 +35,16 @@ keeps every node running after the run until Ctrl-C.
 
 from pathlib import Path
 
-from ament_index_python.packages import get_package_share_directory
+from ament_index_python.packages import (
+    PackageNotFoundError,
+    get_package_prefix,
+    get_package_share_directory,
+)
 from launch.actions import (
     DeclareLaunchArgument,
     EmitEvent,
     LogInfo,
+    OpaqueFunction,
     RegisterEventHandler,
     SetEnvironmentVariable,
 )
@@ -44,7 +56,7 @@ from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 from launch_ros.substitutions import FindPackageShare
 
-from launch import LaunchDescription
+from launch import LaunchContext, LaunchDescription
 
 NODES = ("plant_simulator", "observer", "controller", "reference_generator")
 URDF = "urdf/srv02_flexible_link.urdf"
@@ -55,11 +67,26 @@ def robot_description() -> str:
     return (Path(get_package_share_directory("egeso_smc_ros")) / URDF).read_text()
 
 
+def require_robot_state_publisher(context: LaunchContext) -> list:
+    """Fail the launch at once, in one line, when robot_state_publisher is asked for but absent."""
+    if LaunchConfiguration("robot_state_publisher").perform(context).lower() in ("true", "1"):
+        try:
+            get_package_prefix("robot_state_publisher")
+        except PackageNotFoundError:
+            raise RuntimeError(
+                "robot_state_publisher:=true, but the package robot_state_publisher is not installed: "
+                "install it (sudo apt install ros-jazzy-robot-state-publisher) or launch without it"
+            ) from None
+    return []
+
+
 def generate_launch_description() -> LaunchDescription:
     params_file = LaunchConfiguration("params_file")
     bag = LaunchConfiguration("bag")
     namespace = LaunchConfiguration("namespace")
     composed = LaunchConfiguration("composed")
+    # In a namespace, lockstep time is the arm's own: /clock -> <namespace>/clock for every node.
+    clock = [("/clock", PythonExpression(["'clock' if '", namespace, "'.strip('/') else '/clock'"]))]
     shared = {
         "scenario": LaunchConfiguration("scenario"),
         "controller": LaunchConfiguration("controller"),
@@ -98,6 +125,7 @@ def generate_launch_description() -> LaunchDescription:
                 name=name,
                 namespace=namespace,
                 parameters=parameters,
+                remappings=clock,
                 condition=UnlessCondition(composed),
                 output="screen",
                 emulate_tty=True,
@@ -115,6 +143,7 @@ def generate_launch_description() -> LaunchDescription:
         # its own, lockstep and real time alike); '' is no node.
         arguments=[*NODES, PythonExpression(["'recorder' if '", bag, "' else ''"])],
         parameters=[params_file, shared, simulator, {"output": bag}],
+        remappings=clock,
         condition=IfCondition(composed),
         output="screen",
         emulate_tty=True,
@@ -125,6 +154,7 @@ def generate_launch_description() -> LaunchDescription:
         name="recorder",
         namespace=namespace,
         parameters=[params_file, shared, {"output": bag}],
+        remappings=clock,
         condition=IfCondition(
             PythonExpression(["'", bag, "' != '' and '", composed, "'.lower() not in ('true', '1')"])
         ),
@@ -191,6 +221,7 @@ def generate_launch_description() -> LaunchDescription:
                 default_value="false",
                 description="also start robot_state_publisher with the SRV02 flexible-link URDF",
             ),
+            OpaqueFunction(function=require_robot_state_publisher),
             # Discovery on this computer unless the user chose a range (runs/discovery.py).
             SetEnvironmentVariable(
                 "ROS_AUTOMATIC_DISCOVERY_RANGE",

@@ -139,3 +139,16 @@ def test_the_policy_allows_exactly_what_the_running_nodes_use(ros_domain: int, t
             time.sleep(0.1)
     finally:
         probe.close()
+
+
+def test_every_child_of_every_policy_element_is_an_element_as_sros2_reads_it() -> None:
+    """sros2 0.13 (lxml) iterates ``<enclaves>`` and the elements below it child by child, an XML
+    comment included: a comment there made ``ros2 security generate_artifacts -p policy.xml``
+    fail with ``failed to validate namespace: error not set``. Truth: the file parsed with its
+    comments kept (the cli test runs generate_artifacts itself)."""
+    parser = ElementTree.XMLParser(target=ElementTree.TreeBuilder(insert_comments=True))
+    root = ElementTree.parse(POLICY, parser).getroot()
+    below = [child for element in root.iter() if element is not root for child in element]
+    assert below, "the policy has no elements"
+    strays = [child.text for child in below if not isinstance(child.tag, str)]
+    assert not strays, f"comments inside the policy's elements: {strays}"

@@ -18,10 +18,18 @@
     ros2 security create_permission ~/egeso_keystore /egeso_smc_ros/controller config/security/policy.xml
     export ROS_SECURITY_KEYSTORE=~/egeso_keystore ROS_SECURITY_ENABLE=true ROS_SECURITY_STRATEGY=Enforce
     and start each node with its enclave: README, "Who may move the arm"
+
+  The enclaves (no comments inside <enclaves>: sros2 0.13's generate_artifacts takes every child
+  element of it, a comment included, for an enclave and fails with "failed to validate namespace"):
+    plant_simulator: the simulated plant: samples out, the command in
+    observer: the extended state observer
+    controller: the controller: the one node that may publish command
+    reference_generator: set point and disturbance profiles
+    recorder: the bag: subscribes to what it records (its default topics)
+    hardware_bridge: the real arm: the driver's state in, the safe voltage out (a managed node)
 -->
 <policy version="0.2.0">
   <enclaves>
-    <!-- plant_simulator: the simulated plant: samples out, the command in -->
     <enclave path="/egeso_smc_ros/plant_simulator">
       <profiles>
         <profile ns="/" node="plant_simulator">
@@ -52,7 +60,6 @@
         </profile>
       </profiles>
     </enclave>
-    <!-- observer: the extended state observer -->
     <enclave path="/egeso_smc_ros/observer">
       <profiles>
         <profile ns="/" node="observer">
@@ -79,7 +86,6 @@
         </profile>
       </profiles>
     </enclave>
-    <!-- controller: the controller: the one node that may publish command -->
     <enclave path="/egeso_smc_ros/controller">
       <profiles>
         <profile ns="/" node="controller">
@@ -108,7 +114,6 @@
         </profile>
       </profiles>
     </enclave>
-    <!-- reference_generator: set point and disturbance profiles -->
     <enclave path="/egeso_smc_ros/reference_generator">
       <profiles>
         <profile ns="/" node="reference_generator">
@@ -135,7 +140,6 @@
         </profile>
       </profiles>
     </enclave>
-    <!-- recorder: the bag: subscribes to what it records (its default topics) -->
     <enclave path="/egeso_smc_ros/recorder">
       <profiles>
         <profile ns="/" node="recorder">
@@ -169,7 +173,6 @@
         </profile>
       </profiles>
     </enclave>
-    <!-- hardware_bridge: the real arm: the driver's state in, the safe voltage out (a managed node) -->
     <enclave path="/egeso_smc_ros/hardware_bridge">
       <profiles>
         <profile ns="/" node="hardware_bridge">

@@ -25,10 +25,15 @@ left the graph; deactivate/activate lets the next publisher take over in any cas
 Lifecycle (a managed node, as a robot stack's lifecycle manager expects): ``configure`` checks
 that the driver publishes its state and creates the topics, timers and services; ``activate``
 starts forwarding from 0 V with a fresh safety layer (the e-stop's state kept); ``deactivate``
-sends 0 V and forwards nothing else; ``cleanup`` removes the topics; ``shutdown`` sends 0 V
-first. A bridge that is not active never forwards anything but 0 V (configured and inactive, it
-sends 0 V every period). ``autostart`` (default true) configures and activates the bridge by
-itself as soon as the driver is there, for use without a manager (``ros2 run``).
+sends 0 V and forwards nothing else; ``cleanup`` stops every timer and sends nothing more;
+``shutdown`` sends 0 V first. A bridge that is not active never forwards anything but 0 V
+(configured and inactive, it sends 0 V every period; unconfigured, nothing). The topics and
+services are created at the first ``configure`` and kept until the node ends: destroying a
+subscription whose messages the EventsExecutor still holds crashed the process (SIGSEGV, or a
+publish on a destroyed publisher) when a driver published at 500 Hz through a cleanup. A
+transition the current state does not have is refused (``success: false``, one line in the
+log), never fatal (nodes/lifecycle.py). ``autostart`` (default true) configures and activates
+the bridge by itself as soon as the driver is there, for use without a manager (``ros2 run``).
 
 Timing:
 
@@ -66,6 +71,7 @@ from ..core.safety import SafetyLayer, SafetyLimits
 from ..core.sampled import NANOSECONDS
 from .command_source import CommandGate
 from .diagnostics import ERROR, OK, WARN, Diagnostics, ThrottledLog
+from .lifecycle import refuse_unavailable_transitions
 from .messages import (
     JointReader,
     JointStateMessage,
@@ -178,10 +184,11 @@ class HardwareBridge(LifecycleNode):
         self.msg_measurement = JointStateMessage((self.output_joint,))
         self.msg_joint_states = JointStateMessage(SLFM_JOINTS)
         self.log = ThrottledLog(self)
-        self.entities: list[Any] = []  # what configure created and cleanup removes
+        self.forwarding_timers: list[Any] = []  # what configure starts and cleanup stops
         self.configured = self.active = False
         self.estop_engaged = False
         self._reset_counters()
+        refuse_unavailable_transitions(self)
         if self.autostart:
             self._autostart_timer = self.create_timer(0.2, self.autostart_step, clock=steady_clock())
             self.autostart_step()
@@ -210,7 +217,12 @@ class HardwareBridge(LifecycleNode):
         if self.count_publishers(state_topic) == 0:
             self.log.warn("configure", f"configure: no driver publishing on {state_topic}")
             return TransitionCallbackReturn.FAILURE
-        self._create_entities()
+        if self.forwarding_timers:
+            self._reset_counters()
+            for timer in self.forwarding_timers:
+                timer.reset()
+        else:
+            self._create_entities()
         self.configured = True
         self.get_logger().info("configured: 0 V until activated")
         return TransitionCallbackReturn.SUCCESS
@@ -237,16 +249,23 @@ class HardwareBridge(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self._destroy_entities()
-        self.get_logger().info("cleaned up")
+        self._stop()
+        self.get_logger().info("cleaned up: sending nothing")
         return TransitionCallbackReturn.SUCCESS
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.active = False
         if self.configured:
             self.forward(0.0)
-            self._destroy_entities()
+            self._stop()
         return TransitionCallbackReturn.SUCCESS
+
+    def _stop(self) -> None:
+        """Unconfigured: the timers stop and the callbacks ignore what still arrives (the
+        entities stay: see the module's docstring)."""
+        for timer in self.forwarding_timers:
+            timer.cancel()
+        self.configured = False
 
     def close(self) -> None:
         """At the process's end (the runner calls it): 0 V to the driver, if it can be sent."""
@@ -255,6 +274,7 @@ class HardwareBridge(LifecycleNode):
             self.forward(0.0)
 
     def destroy_node(self) -> None:
+        self._stop()
         if self.command_gate is not None:
             self.command_gate.destroy()  # it holds the node: before the node goes
             self.command_gate = None
@@ -276,50 +296,28 @@ class HardwareBridge(LifecycleNode):
         )
         self.diagnostics = Diagnostics(self, "hardware_bridge", self.timing, "hardware")
         steady = steady_clock()
-        self.entities = [
-            self.pub_measurement.publisher,
-            *([self.pub_joint_states.publisher] if self.pub_joint_states else []),
-            self.pub_driver,
-            self.diagnostics.publisher,
-            # Best effort in real time accepts a reliable or best-effort driver publisher.
-            self.create_subscription(JointState, self.state_topic, self.on_driver_state, qos),
-            self._command_subscription(qos),
-            self.create_subscription(Bool, "estop", self.on_estop, ESTOP_QOS),
-            self.create_service(Trigger, "reset_safety", self.on_reset),
-            self.create_timer(1.0, self.publish_diagnostics, clock=steady),
-        ]
+        # Best effort in real time accepts a reliable or best-effort driver publisher.
+        self.create_subscription(JointState, self.state_topic, self.on_driver_state, qos)
+        self._command_subscription(qos)
+        self.create_subscription(Bool, "estop", self.on_estop, ESTOP_QOS)
+        self.create_service(Trigger, "reset_safety", self.on_reset)
+        self.forwarding_timers = [self.create_timer(1.0, self.publish_diagnostics, clock=steady)]
         if not lockstep:
-            self.entities.append(self.create_timer(self.dt, self.on_timer, clock=steady))
+            self.forwarding_timers.append(self.create_timer(self.dt, self.on_timer, clock=steady))
         self.get_logger().info(
             f"{self.timing}: {self.state_topic} -> measurement, command -> {self.command_topic} "
             f"({self.command_type}), |u| <= {self.limits.upper:g} V"
         )
 
-    def _command_subscription(self, qos: Any) -> Any:
+    def _command_subscription(self, qos: Any) -> None:
         if not self.single_command_source:
-            return self.create_subscription(JointState, "command", self.on_command, qos, raw=True)
+            self.create_subscription(JointState, "command", self.on_command, qos, raw=True)
+            return
         # Gone after a command timeout of silence (lockstep: a second; time stands still there).
         silence = self.limits.command_timeout or 1.0
         self.command_gate = CommandGate(
             self, JointState, "command", self.on_command, qos, self.publish_diagnostics, silence
         )
-        return self.command_gate.subscription
-
-    def _destroy_entities(self) -> None:
-        if self.command_gate is not None:
-            self.command_gate.destroy()
-            self.command_gate = None
-        destroy = {
-            "Publisher": self.destroy_publisher,
-            "Subscription": self.destroy_subscription,
-            "Service": self.destroy_service,
-            "Timer": self.destroy_timer,
-        }
-        for entity in self.entities:
-            kind = next(k for k in destroy if k in type(entity).__name__)
-            destroy[kind](entity)
-        self.entities = []
-        self.configured = False
 
     def now_for_safety(self) -> float:
         return self.now() if self.timing != LOCKSTEP else (self.last_sample_ns or 0) / NANOSECONDS
@@ -414,6 +412,8 @@ class HardwareBridge(LifecycleNode):
     # ------------------------------------------------------------ inputs
     def on_driver_state(self, msg: JointState) -> None:
         """Calibrate, check, publish ``measurement`` and ``joint_states``."""
+        if not self.configured:
+            return  # a sample delivered after cleanup
         try:
             raw = self.driver_reader.read(msg, "position", require_finite=False)
         except ValueError as exc:
@@ -478,6 +478,8 @@ class HardwareBridge(LifecycleNode):
         return self.u_forwarded
 
     def on_command(self, data: bytes) -> None:
+        if not self.configured:
+            return
         try:
             msg = self.command_reader.decode(data)
             u = self.command_reader.read_one(msg, "effort", require_finite=False)
@@ -501,6 +503,8 @@ class HardwareBridge(LifecycleNode):
         t = self.now_for_safety()
         self.estop_engaged = bool(msg.data)
         self.safety.set_estop(t, self.estop_engaged)
+        if not self.configured:
+            return  # kept for the next activation
         if self.timing != LOCKSTEP:
             self.forward(self.safety.output(t))  # 0 V at once, not at the next tick
         elif self.handle_events():
@@ -529,7 +533,10 @@ class HardwareBridge(LifecycleNode):
         self.forwarded_this_period = False
 
     def forward(self, u: float) -> None:
-        """Send u (the safety layer's output) to the driver; 0 V unless active."""
+        """Send u (the safety layer's output) to the driver; 0 V unless active, nothing unless
+        configured."""
+        if not self.configured:
+            return
         if not self.active or not (math.isfinite(u) and self.limits.lower <= u <= self.limits.upper):
             u = 0.0  # not active, or a value the layer never gives: the driver never gets it
         if self.command_type == COMMAND_TYPES[0]:

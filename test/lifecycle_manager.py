@@ -1,0 +1,164 @@
+"""What a lifecycle manager does to the hardware bridge, with a driver at 500 Hz and commands flowing.
+
+:func:`run_cycles` starts the bridge (``autostart: false``) and the fake driver as processes
+and, from a probe node in the test process, drives the bridge through configure, activate,
+deactivate and cleanup by its ``change_state`` service (by id, as nav2's lifecycle manager and
+``ros2 service call`` send them), with requests the state does not allow in between. A command
+of 2 V goes to ``command`` every 2 ms throughout; the probe watches every voltage the driver gets.
+
+Truth: the bridge's promise. It must outlive every request, answer the refused ones with
+``success: false`` and stay where it was, and the driver must get nothing but 0 V while the
+bridge is not active. A voltage can only be judged once the transition has taken effect: the
+bridge sends 0 V in its deactivate callback, before the service answers, and the driver's topic
+is reliable and in order, so the voltages that arrive after the answer are the commands still in
+flight, then that 0 V, then only what the bridge sent while inactive.
+
+Used by ``test/test_lifecycle.py`` (a few cycles) and ``bench/soak_lifecycle.py`` (100).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ros_harness import Probe, Processes, params_file
+
+from egeso_smc_ros.nodes.messages import joint_state
+from egeso_smc_ros.nodes.qos import loop_qos
+
+COMMAND_TOPIC = "forward_command_controller/commands"
+COMMAND_V = 2.0
+DRIVER_HZ = 500.0
+#: Requests a state does not have, sent in each cycle: (state it is sent in, transition id).
+INVALID = {"unconfigured": (3, 2, 4), "inactive": (4,), "active": (1, 2, 3)}
+
+
+@dataclass
+class CycleReport:
+    """What the cycles showed."""
+
+    cycles: int = 0
+    transitions: int = 0
+    refused_as_expected: int = 0
+    wrongly_accepted: list[str] = field(default_factory=list)
+    failed_transitions: list[str] = field(default_factory=list)
+    voltages_seen: int = 0
+    nonzero_outside_active: list[tuple[int, str, float]] = field(default_factory=list)
+    crashed: str | None = None
+    exit_status: int | None = None
+    seconds: float = 0.0
+
+    @property
+    def clean(self) -> bool:
+        return not (
+            self.wrongly_accepted
+            or self.failed_transitions
+            or self.nonzero_outside_active
+            or self.crashed
+            or self.exit_status != 0
+        )
+
+
+class VoltageWatch:
+    """Every voltage the driver gets, judged against the bridge's lifecycle state."""
+
+    def __init__(self) -> None:
+        self.active = False
+        self.flushing = False  # after a deactivate/cleanup answer, until the bridge's 0 V arrives
+        self.cycle = 0
+        self.state = "unconfigured"
+        self.seen = 0
+        self.violations: list[tuple[int, str, float]] = []
+
+    def on_voltage(self, msg: object) -> None:
+        u = float(msg.data[0])  # type: ignore[attr-defined]
+        self.seen += 1
+        if self.active:
+            return
+        if self.flushing:
+            self.flushing = u != 0.0  # in flight until the 0 V the bridge sent on leaving active
+            return
+        if u != 0.0:
+            self.violations.append((self.cycle, self.state, u))
+
+
+def run_cycles(folder: Path, cycles: int, probe: Probe) -> CycleReport:
+    """``cycles`` lifecycle cycles of a bridge in front of the fake driver; see the module."""
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState, GetState
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    common = {"timing": "realtime", "rate_hz": DRIVER_HZ, "theta_units": "rad"}
+    bridge = {**common, "autostart": False, "command_timeout": 0.5, "measurement_timeout": 0.5}
+    extra = params_file(folder, "lifecycle.yaml", {"hardware_bridge": bridge, "fake_driver": common})
+    args = ["--params-file", str(extra)]
+    node, watch, report = probe.node, VoltageWatch(), CycleReport()
+    node.create_subscription(Float64MultiArray, COMMAND_TOPIC, watch.on_voltage, loop_qos(True, depth=1000))
+    pub = node.create_publisher(JointState, "command", loop_qos(True, depth=100))
+
+    def send_command() -> None:
+        pub.publish(joint_state(time.time_ns(), ("motor",), effort=(COMMAND_V,)))
+
+    node.create_timer(0.002, send_command)
+    change = node.create_client(ChangeState, "hardware_bridge/change_state")
+    get = node.create_client(GetState, "hardware_bridge/get_state")
+
+    def request(transition_id: int) -> bool:
+        answer = probe.call(change, ChangeState.Request(transition=Transition(id=transition_id)))
+        report.transitions += 1
+        return bool(answer.success)
+
+    def state() -> str:
+        return str(probe.call(get, GetState.Request()).current_state.label)
+
+    def refuse_all(in_state: str) -> None:
+        for transition_id in INVALID[in_state]:
+            if request(transition_id):
+                report.wrongly_accepted.append(f"cycle {watch.cycle}: id {transition_id} in {in_state}")
+            elif state() != in_state:
+                report.wrongly_accepted.append(f"cycle {watch.cycle}: id {transition_id} moved {in_state}")
+            else:
+                report.refused_as_expected += 1
+
+    def step(transition_id: int, goal: str) -> None:
+        if transition_id == Transition.TRANSITION_ACTIVATE:
+            watch.active = True  # voltages may flow from the moment it is asked
+        ok = request(transition_id)
+        if transition_id in (Transition.TRANSITION_DEACTIVATE, Transition.TRANSITION_CLEANUP):
+            watch.active, watch.flushing = False, transition_id == Transition.TRANSITION_DEACTIVATE
+        watch.state = state()
+        if not ok or watch.state != goal:
+            report.failed_transitions.append(f"cycle {watch.cycle}: id {transition_id} -> {watch.state}")
+        probe.spin_for(0.05)  # a few driver samples and commands in each state
+
+    start = time.monotonic()
+    with Processes(folder) as procs:
+        procs.start_node("hardware_bridge", args)
+        procs.start_node("fake_driver", args)
+        try:
+            assert change.wait_for_service(timeout_sec=30.0) and get.wait_for_service(timeout_sec=30.0)
+            probe.spin_until(lambda: node.count_publishers("driver/joint_states") > 0, 30.0, "driver", procs)
+            probe.spin_for(0.5, procs)  # the bridge's graph knows the driver too
+            for cycle in range(cycles):
+                watch.cycle = cycle
+                refuse_all("unconfigured")
+                step(Transition.TRANSITION_CONFIGURE, "inactive")
+                refuse_all("inactive")
+                step(Transition.TRANSITION_ACTIVATE, "active")
+                refuse_all("active")
+                step(Transition.TRANSITION_DEACTIVATE, "inactive")
+                step(Transition.TRANSITION_CLEANUP, "unconfigured")
+                procs.check_alive()
+                report.cycles += 1
+        except AssertionError as exc:
+            report.crashed = str(exc)[:2000]
+        probe.spin_for(0.2)
+        codes = procs.stop()
+        report.exit_status = codes.get("hardware_bridge")
+        if "Traceback" in procs.log("hardware_bridge") and report.crashed is None:
+            report.crashed = procs.tail("hardware_bridge", 30)
+    report.voltages_seen, report.nonzero_outside_active = watch.seen, watch.violations
+    report.seconds = time.monotonic() - start
+    return report
