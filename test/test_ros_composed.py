@@ -170,3 +170,28 @@ def test_lockstep_with_the_real_sensor_equals_the_core(
     np.testing.assert_allclose(run.x, ref.x, rtol=0, atol=TOL)
     np.testing.assert_allclose(run.u, ref.u, rtol=0, atol=TOL)
     assert np.max(np.abs(run.u - exact.u)) > 1e-6
+
+
+def test_late_recorder_still_gets_every_sample_of_every_topic(ros_domain: int, tmp_path: Path) -> None:
+    """``composed ... recorder`` with the nodes' own parameters, as ``ros2 run`` starts it: the
+    simulator does not wait for the recorder (``required_recorders`` 0), which subscribes a few
+    ms into the run. Every recorded topic must still hold every sample: the recorded QoS keeps
+    each publisher's history for a late recorder, so every recorded topic is published whether
+    anyone listens yet or not. (Before: ground_truth, joint_states, /clock and controller_state
+    lost their first 4-26 ms, published only once a subscriber was there.) Truth: the samples'
+    count from the duration, and the stamps of measurement."""
+    bag = tmp_path / "bag"
+    args = ["--params-file", str(SLFM_PARAMS), "-p", f"recorder:output:={bag}"]
+    args += ["-p", "duration:=1.0", "-p", "exit_when_finished:=true"]
+    with Processes(tmp_path) as procs:
+        composed(procs, (*LOOP, "recorder"), args)
+        code, elapsed = procs.wait("composed", 60.0)
+    assert code == 0, f"status {code} after {elapsed:.1f} s:\n{procs.log('composed')}"
+    contents = read_bag(bag)
+    stamps = {topic: [m.stamp_ns for m in contents.messages(topic)] for topic in contents.topics}
+    samples = sorted(stamps["/measurement"])
+    assert len(samples) == 1001 and samples[0] == 0, (len(samples), samples[:3])
+    for topic in ("/ground_truth", "/joint_states", "/controller_state", "/clock", "/estimate", "/command"):
+        assert topic in stamps, sorted(stamps)
+        got = sorted(stamps[topic])
+        assert got == samples, f"{topic}: {len(got)} of {len(samples)}, first {got[:2]}"

@@ -212,9 +212,9 @@ class ControllerNode(Node):
             u = 0.0
         self.pub_command.publish(self.msg_command.encode(ns, effort=(u,)))
         self.stats.add(time.perf_counter() - start)
-        if self.pub_state.get_subscription_count():
-            state = (u, out.u_unsaturated, out.sigma, out.sigma_star, float(out.saturated))
-            self.pub_state.publish(self.msg_state.encode(ns, state))
+        # Published whether anyone listens yet or not: a late recorder gets its history.
+        state = (u, out.u_unsaturated, out.sigma, out.sigma_star, float(out.saturated))
+        self.pub_state.publish(self.msg_state.encode(ns, state))
         self.last_ns, self.last_u = ns, u
         # Drop set points of samples that are now in the past.
         for old in [k for k in self.setpoints if k <= ns]:

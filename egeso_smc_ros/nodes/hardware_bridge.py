@@ -445,7 +445,7 @@ class HardwareBridge(LifecycleNode):
             # The observer sees what the simulator gives it: theta, and the voltage the driver held
             # over the period that ended at this sample.
             self.pub_measurement.publish(self.msg_measurement.fill(ns, (theta,), effort=(applied,)))
-        if self.pub_joint_states is not None and self.pub_joint_states.get_subscription_count():
+        if self.pub_joint_states is not None:  # as every recorded topic: whether anyone listens yet or not
             velocity: tuple[float, ...] = ()
             try:
                 rates = self.driver_reader.read(msg, "velocity", require_finite=False) if msg.velocity else []

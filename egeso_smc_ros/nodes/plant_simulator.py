@@ -53,7 +53,7 @@ from .parameters import (
     declare_loop_parameters,
     declare_string,
 )
-from .qos import CLOCK_PUBLISHER_QOS, loop_subscription_qos
+from .qos import loop_subscription_qos
 from .realtime import declare_realtime_parameters
 from .runner import run_node
 
@@ -156,7 +156,7 @@ class PlantSimulator(Node):
         self.disturbance_reader = JointReader(("w",))
         lockstep = self.timing == LOCKSTEP
         self.pub_clock = (
-            RecordedPublisher(self, ClockMsg, "/clock", CLOCK_PUBLISHER_QOS) if lockstep else None
+            RecordedPublisher(self, ClockMsg, "/clock") if lockstep else None
         )
         self.recorded_publishers = [self.pub_measurement, self.pub_joint_states, self.pub_truth]
         if self.pub_clock is not None:
@@ -226,7 +226,8 @@ class PlantSimulator(Node):
 
     def publish_sample(self) -> None:
         """The sensor view, clock and true state of sample k (the sensor view first: it is on
-        the loop's critical path). Topics nobody listens to are not published (each costs CPU)."""
+        the loop's critical path). Every topic is published whether anyone listens yet or not:
+        its history is what a recorder that matches late gets (nodes/qos.py)."""
         ns = self.sample_stamp_ns()
         self.sample_ns = ns
         self.inputs.expect(ns)
@@ -246,15 +247,13 @@ class PlantSimulator(Node):
         self.pub_measurement.publish(self.msg_measurement.encode(ns, (y_measured,), effort=(u,)))
         if self.pub_clock is not None:
             self.pub_clock.publish(encode_clock(ns))
-        if self.pub_truth.get_subscription_count():
-            truth = (*x, self.sim.disturbance(self.w), self.w, u)
-            self.pub_truth.publish(self.msg_truth.encode(ns, truth))
-        if self.pub_joint_states.get_subscription_count():
-            if self.is_slfm:
-                # As the encoder and the strain gauge read them (the velocities are the true ones).
-                self.pub_joint_states.publish(self.msg_joint_states.encode(ns, (theta, alpha), x[2:4]))
-            else:
-                self.pub_joint_states.publish(self.msg_joint_states.encode(ns, x))
+        truth = (*x, self.sim.disturbance(self.w), self.w, u)
+        self.pub_truth.publish(self.msg_truth.encode(ns, truth))
+        if self.is_slfm:
+            # As the encoder and the strain gauge read them (the velocities are the true ones).
+            self.pub_joint_states.publish(self.msg_joint_states.encode(ns, (theta, alpha), x[2:4]))
+        else:
+            self.pub_joint_states.publish(self.msg_joint_states.encode(ns, x))
 
     def advance(self, u: float) -> None:
         """Apply u (the safety layer's output: finite, saturated) over one period and move to

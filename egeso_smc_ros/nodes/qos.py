@@ -42,6 +42,7 @@ def recorded_qos() -> QoSProfile:
 
 
 DIAGNOSTICS_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-#: /clock subscriptions; the simulator publishes with :data:`CLOCK_PUBLISHER_QOS` (deep, for recorders).
+#: /clock subscriptions (volatile: a node's time source never gets the history, only the newest).
 CLOCK_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-CLOCK_PUBLISHER_QOS = QoSProfile(depth=RECORDER_LAG, reliability=ReliabilityPolicy.RELIABLE)
+# The simulator publishes /clock with recorded_qos() like every recorded topic: a recorder that
+# matches late gets the history; volatile subscribers (rclpy's time source, CLOCK_QOS) get none.
