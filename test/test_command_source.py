@@ -308,7 +308,10 @@ def test_the_bridge_forwards_only_the_first_controller_until_it_leaves_and_a_res
         assert "command source /controller released" in answer.message, answer.message
         mark = len(held)
         probe.spin_until(lambda: held[mark:].count(U_SECOND) > 100, 10.0, "the second controller", procs)
-        assert U_FIRST not in held[mark + 5 :]
+        # Judged from the second source's first sample on: periods held before the reset can
+        # still be in flight to the probe when `mark` is taken (seen on a loaded machine).
+        takeover = held.index(U_SECOND, mark)
+        assert U_FIRST not in held[takeover:], "the first controller's voltage came back"
         probe.spin_until(
             lambda: probe.latest("hardware_bridge")["command_source"] == "/controller_2", 3.0, "report", procs
         )

@@ -24,6 +24,8 @@ from egeso_smc_ros.core.safety import (
     MEASUREMENT_INVALID,
     MEASUREMENT_JUMP,
     MEASUREMENT_STALE,
+    NO_COMMAND,
+    NO_MEASUREMENT,
     SOFT_LIMIT,
     SafetyLayer,
     SafetyLimits,
@@ -281,3 +283,25 @@ def test_output_always_finite_within_limits_and_slew(events: list, limit: object
             dt = t - previous[0]
             assert abs(u - previous[1]) <= slew * dt * (1 + 1e-9) + 1e-12, (u, previous, dt)
         previous = (t, u)
+
+
+def test_waiting_for_the_first_inputs_holds_0_V_but_is_not_a_fault() -> None:
+    """Start-up: 0 V until the first command and measurement, reported as waiting (level ok,
+    events of kind ``waiting``); once they have come, their stopping is a fault (warn, latched)."""
+    layer = SafetyLayer(full_limits())
+    assert layer.output(0.0) == 0.0 and layer.output(0.3) == 0.0
+    status = layer.status(0.3)
+    assert {f.key for f in status.active} == {NO_COMMAND, NO_MEASUREMENT} and not status.latched
+    assert status.waiting and status.holding_zero and status.level == "ok", status
+    assert "no command yet" in status.message and "no measurement yet" in status.message
+    events = layer.drain_events()
+    assert {(e.kind, e.key) for e in events} == {("waiting", NO_COMMAND), ("waiting", NO_MEASUREMENT)}
+    layer.on_measurement(0.31, 0.0)
+    status = layer.status(0.31)
+    assert status.waiting and status.level == "ok" and status.message == "no command yet: holding 0 V"
+    run(layer, 0.31, 0.4, command=1.0)
+    assert layer.status(0.4).level == "ok" and not layer.status(0.4).waiting
+    run(layer, 0.4, 0.5)  # measurements go on, commands stop: a timeout, a fault
+    status = layer.status(0.5)
+    assert [f.key for f in status.active] == [COMMAND_TIMEOUT] and status.level == "warn"
+    assert not status.waiting

@@ -166,7 +166,9 @@ def test_dead_controller_watchdog_and_recovery(probe: LoopProbe, tmp_path: Path,
 
         # The loop runs: the controller's voltage reaches the plant and the plant reports OK.
         def plant_ok(since: float) -> Status | None:
-            ok = [s for s in probe.statuses("plant_simulator", since) if s.level == 0]
+            # Before the first command it is OK too ("running: no command yet, holding 0 V"),
+            # and that report can still be the latest one here on a loaded machine.
+            ok = [s for s in probe.statuses("plant_simulator", since) if s.level == 0 and s.message == "running"]
             return ok[-1] if ok else None
 
         probe.spin_until(
@@ -176,7 +178,7 @@ def test_dead_controller_watchdog_and_recovery(probe: LoopProbe, tmp_path: Path,
             procs,
         )
         status = probe.spin_until(lambda: plant_ok(-math.inf), 10.0, "plant status OK", procs)
-        assert status.values["timing"] == "realtime" and status.message == "running"
+        assert status.values["timing"] == "realtime"
         probe.spin_for(0.5, procs)
 
         # Kill the controller.
@@ -538,3 +540,20 @@ def test_loop_runs_in_a_namespace(probe: LoopProbe, tmp_path: Path) -> None:
     assert status.number("steps") == n
     assert all(c in (0, -signal.SIGINT) for c in codes.values()), codes
     no_tracebacks(procs)
+
+
+@pytest.mark.parametrize(("timing", "layout"), [("lockstep", "composed"), ("realtime", "single")])
+def test_a_clean_run_lists_no_fault(ros_domain: int, tmp_path: Path, timing: str, layout: str) -> None:
+    """Waiting for peers at start-up is not a fault: a clean recorded run's bag lists none.
+    (Before: the controller's "waiting for estimates" before its first sample, stamped with wall
+    time in lockstep, stayed open to the end of the run; in real time the observer's "waiting
+    for measurements", the simulator's "command timeout" before its first command and the
+    recorder's "waiting for publishers of /clock", which real time never has.)"""
+    from egeso_smc_ros.runs import closed_loop
+    from egeso_smc_ros.runs.analysis import analyze_bag
+
+    bag = tmp_path / "bag"
+    closed_loop.run_closed_loop("slfm", "proposed", timing, duration=3.0, bag=bag, layout=layout)
+    analysed = analyze_bag(bag)
+    assert analysed.run.t.size >= 2900, analysed.run.t.size
+    assert analysed.faults == [], "\n".join(f.line() for f in analysed.faults)

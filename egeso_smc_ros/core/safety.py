@@ -23,6 +23,11 @@ Faults drive the output to 0 V at once (the slew limit does not delay the safe s
 them, the output ramps from 0 V under the slew limit. Each change of a condition is reported
 once as a :class:`SafetyEvent` (:meth:`SafetyLayer.drain_events`), so a node logs a fault once,
 not per sample; :meth:`SafetyLayer.status` is the view for /diagnostics.
+
+Before the first command or measurement arrives the layer holds 0 V too, but that is start-up,
+not a fault: those two conditions (:data:`STARTUP`) are events of kind ``waiting`` and leave the
+status at ``ok``, so that a clean run's /diagnostics list no fault. A command or measurement
+that stops *after* the first one is a fault (timeout, stale).
 """
 
 from __future__ import annotations
@@ -47,6 +52,8 @@ NO_COMMAND = "no_command"
 LATCHING = frozenset({ESTOP, SOFT_LIMIT, MEASUREMENT_STALE, MEASUREMENT_INVALID, MEASUREMENT_JUMP})
 #: Conditions of the command path: they hold 0 V while true and end by themselves.
 COMMAND_CONDITIONS = frozenset({COMMAND_TIMEOUT, COMMAND_INVALID, NO_COMMAND})
+#: Waiting for the first command or measurement: 0 V, but start-up, not a fault.
+STARTUP = frozenset({NO_COMMAND, NO_MEASUREMENT})
 
 
 def _optional_positive(value: float | None, name: str) -> float | None:
@@ -159,7 +166,8 @@ class Fault:
 
 @dataclass(frozen=True)
 class SafetyEvent:
-    """A change worth one log line: ``fault`` (a condition began), ``cleared`` (it ended),
+    """A change worth one log line: ``fault`` (a condition began), ``waiting`` (holding 0 V
+    until the first command or measurement, :data:`STARTUP`), ``cleared`` (a condition ended),
     ``reset`` (latched faults cleared) or ``refused`` (a reset was refused)."""
 
     t: float
@@ -189,9 +197,17 @@ class SafetyStatus:
         return bool(self.active or self.latched)
 
     @property
+    def waiting(self) -> bool:
+        """Holding 0 V only because no command or measurement has come yet (start-up)."""
+        return bool(self.active) and not self.latched and all(f.key in STARTUP for f in self.active)
+
+    @property
     def level(self) -> str:
-        """``error`` with a latched fault, ``warn`` with an active condition, else ``ok``."""
-        return "error" if self.latched else "warn" if self.active else "ok"
+        """``error`` with a latched fault, ``warn`` with an active condition other than waiting
+        for the first input (:data:`STARTUP`), else ``ok``."""
+        if self.latched:
+            return "error"
+        return "warn" if any(f.key not in STARTUP for f in self.active) else "ok"
 
     @property
     def message(self) -> str:
@@ -398,7 +414,8 @@ class SafetyLayer:
                     self._latched[key] = fault
                     self._events.append(SafetyEvent(t, "fault", key, cause, True))
                 elif not latching:
-                    self._events.append(SafetyEvent(t, "fault", key, cause, False))
+                    kind = "waiting" if key in STARTUP else "fault"
+                    self._events.append(SafetyEvent(t, kind, key, cause, False))
         for key in [k for k in self._active if k not in now]:
             fault = self._active.pop(key)
             latching = key in LATCHING

@@ -25,7 +25,7 @@ from ..core.observer import Estimate, estimate_names
 from ..core.plant import default_output_joint
 from ..core.sampled import SampledController, elapsed_since, period_ns, stamp_seconds
 from ..core.scenario import build_controller, tuned_spec
-from .diagnostics import ERROR, OK, WARN, Diagnostics, SampleStats, ThrottledLog, create_report_timer
+from .diagnostics import ERROR, OK, Diagnostics, SampleStats, ThrottledLog, create_report_timer
 from .messages import (
     JointReader,
     JointStateMessage,
@@ -227,7 +227,7 @@ class ControllerNode(Node):
             self.get_logger().error(message)
 
     def publish_diagnostics(self) -> None:
-        level = ERROR if self.faults else WARN if self.stats.count == 0 else OK
+        level = ERROR if self.faults else OK  # waiting for the first estimate is start-up, not a fault
         message = "; ".join(self.faults) or (
             "waiting for estimates" if self.stats.count == 0 else "controlling"
         )

@@ -145,8 +145,9 @@ class Diagnostics:
     ``egeso_smc_ros: <namespace>/<role>`` for a node in a namespace (two arms side by side
     report under names of their own).
 
-    Stamped with the latest sample's (sim) time in lockstep, else the node clock, so that a
-    lockstep bag's diagnostics line up with its samples.
+    Stamped with the latest sample's (sim) time in lockstep (0 before the first sample: sim time
+    starts there), else the node clock, so that a lockstep bag's diagnostics line up with its
+    samples.
     """
 
     def __init__(self, node: Node, role: str, timing: str = "", hardware_id: str = "") -> None:
@@ -158,8 +159,8 @@ class Diagnostics:
         self.publisher = node.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
 
     def publish(self, level: int, message: str, values: dict[str, Any], sample_ns: int | None = None) -> None:
-        if self.timing == LOCKSTEP and sample_ns is not None:
-            stamp = ns_stamp(sample_ns)
+        if self.timing == LOCKSTEP:
+            stamp = ns_stamp(sample_ns or 0)
         else:
             stamp = self.node.get_clock().now().to_msg()
         self.publisher.publish(diagnostic_array(stamp, self.name, level, message, values, self.hardware_id))

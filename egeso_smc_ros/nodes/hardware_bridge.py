@@ -573,7 +573,7 @@ class HardwareBridge(LifecycleNode):
     def publish_diagnostics(self) -> None:
         t = self.now_for_safety()
         status = self.safety.status(t)
-        level, message = LEVELS[status.level], "forwarding" if status.level == "ok" else status.message
+        level, message = LEVELS[status.level], status.message if status.holding_zero else "forwarding"
         alarm = self.command_gate.alarm() if self.command_gate is not None else None
         if alarm is not None:
             level, message = ERROR, alarm if status.level == "ok" else f"{alarm}; {message}"

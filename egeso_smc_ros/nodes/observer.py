@@ -100,7 +100,7 @@ class ObserverNode(Node):
 
     def publish_diagnostics(self) -> None:
         unhealthy = self.innovation_limit > 0 and abs(self.innovation) > self.innovation_limit
-        level = WARN if unhealthy or self.stats.count == 0 else OK
+        level = WARN if unhealthy else OK  # waiting for the first measurement is start-up, not a fault
         message = (
             "waiting for measurements"
             if self.stats.count == 0

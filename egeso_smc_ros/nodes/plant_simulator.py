@@ -396,7 +396,7 @@ class PlantSimulator(Node):
             return  # done, or an early wake-up
         # No command for command_timeout: the safety layer holds 0 V (said once in the log).
         u = self.safety.output(now)
-        if self.k > 0 and not self.safety.command_fresh(now):
+        if self.commanded and not self.safety.command_fresh(now):
             self.timeouts += 1
         fault = self.log_safety_events()
         for _ in range(periods):
@@ -428,18 +428,23 @@ class PlantSimulator(Node):
                 self.get_logger().info(event.message)
         return fault
 
+    @property
+    def commanded(self) -> bool:
+        """Whether a command has come: before it, holding 0 V is start-up, not a timeout."""
+        return self.safety.last_command_time is not None
+
     def publish_diagnostics(self) -> None:
-        holding_zero = (
-            self.timing != LOCKSTEP and self.k > 0 and not self.safety.command_fresh(time.perf_counter())
-        )
+        realtime = self.timing != LOCKSTEP and self.started
+        holding_zero = realtime and self.commanded and not self.safety.command_fresh(time.perf_counter())
         level = ERROR if self.faults else WARN if holding_zero else OK
-        message = (
-            "; ".join(self.faults)
-            if self.faults
-            else (
-                "command timeout: holding 0 V" if holding_zero else "finished" if self.finished else "running"
-            )
-        )
+        if self.faults:
+            message = "; ".join(self.faults)
+        elif holding_zero:
+            message = "command timeout: holding 0 V"
+        elif realtime and not self.commanded:
+            message = "running: no command yet, holding 0 V"
+        else:
+            message = "finished" if self.finished else "running"
         alarm = self.command_gate.alarm() if self.command_gate is not None else None
         if alarm is not None:
             level, message = ERROR, f"{alarm}; {message}"

@@ -1,12 +1,13 @@
 """recorder: writes topics to a rosbag2 bag (version 9, mcap by default), serialized CDR untouched.
 
 Subscribes raw to each topic of ``topics`` (default: everything the closed loop publishes, plus
-/clock and /diagnostics) as soon as a publisher appears, with the type the publishers announce
-(checked: one type per topic, and its RIHS01 hash equal to that of the Jazzy definition stored
-in the bag) and QoS matching what they offer (reliable and transient local where all offer it,
-a deep history). Every ``flush_period`` the data goes to disk as a complete mcap chunk, so a
-recorder killed with SIGKILL leaves a bag readable up to then. SIGINT/SIGTERM: takes what the
-subscriptions still hold, closes the bag (metadata.yaml written) and exits.
+/clock, unless ``timing`` is realtime, and /diagnostics) as soon as a publisher appears, with
+the type the publishers announce (checked: one type per topic, and its RIHS01 hash equal to that
+of the Jazzy definition stored in the bag) and QoS matching what they offer (reliable and
+transient local where all offer it, a deep history). Every ``flush_period`` the data goes to
+disk as a complete mcap chunk, so a recorder killed with SIGKILL leaves a bag readable up to
+then. SIGINT/SIGTERM: takes what the subscriptions still hold, closes the bag (metadata.yaml
+written) and exits.
 
 Parameters: ``output`` (bag folder; default ``bags/recorder_<date>_<time>``), ``storage``
 (mcap | sqlite3), ``overwrite`` (false: refuse an existing bag), ``topics``, ``flush_period``
@@ -27,7 +28,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ..runs.bag import DEFAULT_TOPICS, STORAGES, BagWriter, rosbags_qos
-from .diagnostics import ERROR, OK, WARN, Diagnostics, create_report_timer
+from .diagnostics import ERROR, OK, Diagnostics, create_report_timer
 from .messages import steady_clock
 from .parameters import declare_bool, declare_float, declare_string
 from .qos import RECORDER_LAG
@@ -79,6 +80,8 @@ class Recorder(Node):
         for key, value in metadata.items():
             if value:
                 self.writer.set_metadata(key, value)
+        if metadata["timing"] == "realtime" and topics == list(DEFAULT_TOPICS):
+            topics.remove("/clock")  # real time has no sim time: nothing to wait for
         self.wanted = list(dict.fromkeys(self.resolve_topic_name(t) for t in topics))
         self.refused: dict[str, str] = {}
         self.subscribed: set[str] = set()
@@ -162,7 +165,9 @@ class Recorder(Node):
     # ------------------------------------------------------------ reporting and stopping
     def publish_diagnostics(self) -> None:
         waiting = [t for t in self.wanted if t not in self.subscribed and t not in self.refused]
-        level = ERROR if self.refused or self.conflicts else WARN if waiting else OK
+        # Waiting for a publisher is not a fault: a recorder cannot tell one that comes late
+        # from one that never comes, and the loop's nodes report their own faults.
+        level = ERROR if self.refused or self.conflicts else OK
         parts = [f"not recording {t}: {r}" for t, r in self.refused.items()]
         parts += [f"{t}: {r}" for t, r in self.conflicts.items()]
         if waiting:
