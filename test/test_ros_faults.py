@@ -168,7 +168,9 @@ def test_dead_controller_watchdog_and_recovery(probe: LoopProbe, tmp_path: Path,
         def plant_ok(since: float) -> Status | None:
             # Before the first command it is OK too ("running: no command yet, holding 0 V"),
             # and that report can still be the latest one here on a loaded machine.
-            ok = [s for s in probe.statuses("plant_simulator", since) if s.level == 0 and s.message == "running"]
+            ok = [
+                s for s in probe.statuses("plant_simulator", since) if s.level == 0 and s.message == "running"
+            ]
             return ok[-1] if ok else None
 
         probe.spin_until(
