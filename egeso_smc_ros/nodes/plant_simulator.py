@@ -155,9 +155,7 @@ class PlantSimulator(Node):
         self.command_reader = JointReader((self.input_joint,))
         self.disturbance_reader = JointReader(("w",))
         lockstep = self.timing == LOCKSTEP
-        self.pub_clock = (
-            RecordedPublisher(self, ClockMsg, "/clock") if lockstep else None
-        )
+        self.pub_clock = RecordedPublisher(self, ClockMsg, "/clock") if lockstep else None
         self.recorded_publishers = [self.pub_measurement, self.pub_joint_states, self.pub_truth]
         if self.pub_clock is not None:
             self.recorded_publishers.append(self.pub_clock)
