@@ -41,6 +41,7 @@ setup(
             "analyze = egeso_smc_ros.analyze:main",
             "compare = egeso_smc_ros.compare:main",
             "sweep = egeso_smc_ros.sweep:main",
+            "margins = egeso_smc_ros.margins:main",
         ],
     },
 )

@@ -81,6 +81,7 @@ not an error: it is a result (the member diverges).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import numbers
 import re
@@ -407,6 +408,10 @@ class MemberArrays:
     disturbance_scale: np.ndarray
 
 
+#: The plant at the nominal constants, built once per set of constants (the ratio's denominator).
+_reference_plant = functools.lru_cache(maxsize=8)(slfm_from_constants)
+
+
 def _matrix_entry(key: str, plant: LinearPlant, where: str) -> tuple[str, int, int, str]:
     m = _MATRIX_KEY.match(key)
     if not m:
@@ -542,11 +547,41 @@ class Uncertainty:
         if plant.name == "slfm_quanser":
             return dataclasses.replace(plant, A=built.A, Bu=built.Bu)
         # eq. 42 as printed, scaled entrywise by the physical ratio (structural zeros stay 0).
-        reference = slfm_from_constants(self.nominal_constants)
+        reference = _reference_plant(self.nominal_constants)
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio_a = np.where(reference.A != 0.0, built.A / reference.A, 1.0)
             ratio_b = np.where(reference.Bu != 0.0, built.Bu / reference.Bu, 1.0)
         return dataclasses.replace(plant, A=plant.A * ratio_a, Bu=plant.Bu * ratio_b)
+
+    def plant_at(self, values: Mapping[str, float]) -> LinearPlant:
+        """The plant with the parameters ``values`` (record names, ``constants.Ks`` or
+        ``A[2,1]``, absolute values) and every other plant parameter at nominal: a one-parameter
+        perturbation, e.g. for stability margins.
+
+        Raises
+        ------
+        ConfigurationError
+            A name that is not a constant of this plant or a matrix entry, naming it; a
+            non-physical constant (:func:`~.plant.slfm_from_constants`).
+        """
+        constants: dict[str, float] = {}
+        matrices: dict[str, float] = {}
+        for name, value in values.items():
+            const = name.removeprefix("constants.")
+            if name.startswith("constants.") and const in CONSTANT_NAMES and self.nominal_constants:
+                constants[const] = float(value)
+            elif _MATRIX_KEY.match(name):
+                canonical = _matrix_entry(name, self.nominal_plant, "plant_at")[3]
+                matrices[canonical] = float(value)
+            else:
+                raise ConfigurationError(
+                    f"plant_at: {name!r} is not a plant parameter of {self.nominal_plant.name!r}"
+                )
+        if constants:
+            assert self.nominal_constants is not None
+            constants = {**vars(self.nominal_constants), **constants}  # flat floats: no asdict
+        draw = Draw(-1, 0, constants, matrices, self.nominal_sample_time, 0, 0, 1.0)
+        return self.plant(draw)
 
     def plant(self, draw: Draw) -> LinearPlant:
         """The perturbed plant of ``draw``: constants first, then the matrix entries."""
@@ -590,6 +625,38 @@ class Uncertainty:
             f"Controllers designed once on the nominal plant ({self.nominal_plant.name}) and run "
             f"unchanged on {self.n_members} perturbed plants{grid}, seed {self.seed}: {varied}"
         )
+
+
+#: The relative spread of :func:`default_spec`, in percent.
+DEFAULT_SPREAD_PCT = 10.0
+#: SLFM constants :func:`default_spec` leaves out: the gear ratio is a count of teeth, exact.
+EXACT_CONSTANTS = ("Kg",)
+
+
+def default_spec(plant: LinearPlant, spread_pct: float = DEFAULT_SPREAD_PCT) -> dict[str, Any]:
+    """An ``uncertainty:`` mapping for a scenario that has none: ``spread_pct`` (±10 %) on the
+    plant's uncertain parameters.
+
+    - A plant built from the SLFM constants (presets ``slfm``, ``slfm_quanser``): every constant
+      of eq. 40-41 but the gear ratio Kg (a count of teeth): Rm, Kt, Km, eta_g, eta_m, Beq, Jeq,
+      Ks, Jl.
+    - Any other plant: every non-zero entry of A and Bu except an off-diagonal 1 that is alone
+      in its row of A (an integrator chain, x_i' = x_j, i != j: kinematics, not a parameter).
+      Bf only shapes the disturbance input and C is the sensor's calibration; neither is varied.
+    """
+    spread = {"uniform_pct": float(spread_pct)}
+    if plant.name in SLFM_PLANTS:
+        names = [n for n in CONSTANT_NAMES if n not in EXACT_CONSTANTS]
+        return {"samples": 1, "constants": {n: dict(spread) for n in names}}
+    entries: dict[str, Any] = {}
+    for i, row in enumerate(plant.A):
+        nonzero = np.flatnonzero(row)
+        for j in nonzero:
+            if not (len(nonzero) == 1 and row[j] == 1.0 and j != i):
+                entries[f"A[{i},{j}]"] = dict(spread)
+    for i in np.flatnonzero(plant.Bu[:, 0]):
+        entries[f"Bu[{i}]"] = dict(spread)
+    return {"samples": 1, "matrices": entries} if entries else {"samples": 1}
 
 
 def _count(value: object, where: str, minimum: int) -> int:
