@@ -19,10 +19,11 @@ the same rows wherever the chunks ran.
 
 Output (``--out``, default ``out/sweep/<scenario>_<hash of the arguments>``): ``runs.parquet``
 and ``runs.csv`` (one row per controller and member: the parameters drawn, IAE, ISE, ITAE,
-ITSE, control ITAE, overshoot, settling time, peak |alpha|, peak |u|, diverged),
-``summary.json`` and ``summary.md`` (per controller: fraction stable, p5 / p50 / p95 of each
-index over the stable members), with ``--plots`` ``figures/`` (the index distributions, and a
-stability / IAE map over two varied parameters, ``--map``). The summary is also printed.
+ITSE, control ITAE, overshoot, settling time, peak |alpha|, peak |u|, diverged, settled, the
+linear census), ``summary.json`` and ``summary.md`` (per controller: fraction stable, settled,
+linearly stable, p5 / p50 / p95 of each index over the stable members), with ``--plots``
+``figures/`` (index distributions, a stability / IAE map over two varied parameters, ``--map``).
+The summary is also printed.
 
 ``--tune KEY`` searches the gains of one sliding-mode controller (Optuna, TPE) that minimise
 ``--tune-index`` at its 95th percentile over the first ``--tune-samples`` members of the spread,
@@ -234,10 +235,7 @@ def finish(
     header = {
         "describe": prepared.uncertainty.describe(),
         "manifest": sw.manifest_of(job, prepared),
-        "statistic": (
-            "fraction stable (not diverged) and settled (2 % band before transient_end) over all "
-            "members; p5 / p50 / p95 over the stable members (settling time: the settled ones)"
-        ),
+        "statistic": sw.STATISTIC,
     }
     sw.write_summaries(out, summary, labels, header)
     return summary

@@ -31,6 +31,8 @@ from egeso_smc_ros.core.batch import (
     simulate_batch,
 )
 from egeso_smc_ros.core.errors import ConfigurationError
+from egeso_smc_ros.core.linear_loop import census, linear_loop
+from egeso_smc_ros.core.metrics import settled
 from egeso_smc_ros.core.plant import LinearPlant, QuanserFlexLinkConstants, Saturation, slfm_from_constants
 from egeso_smc_ros.core.profiles import Pulse
 from egeso_smc_ros.core.scenario import load_scenario
@@ -70,7 +72,7 @@ def assert_same_record(b: SimulationResult, s: SimulationResult, rtol: float = R
 
 
 def assert_same_indices(batch: BatchResult, i: int, s: SimulationResult, transient_end: float | None) -> None:
-    """Member i's indices equal core.metrics on the single run's record."""
+    """Member i's indices (and settled) equal core.metrics on the single run's record."""
     got = batch.member(i)
     assert set(got) == set(BATCH_INDEX_NAMES)
     if s.diverged_at is None:
@@ -84,6 +86,8 @@ def assert_same_indices(batch: BatchResult, i: int, s: SimulationResult, transie
             "peak_abs_u": float(np.max(np.abs(s.u))),
             "peak_abs_alpha": float(np.max(np.abs(s.x[:, 1]))),
         }
+    want_settled = s.diverged_at is None and settled(s.t, s.y, s.r, transient_end)
+    assert bool(batch.settled[i]) == want_settled, (i, batch.settled[i])
     for name in BATCH_INDEX_NAMES:
         if np.isnan(want[name]):
             assert np.isnan(got[name]), (name, got[name])
@@ -333,3 +337,35 @@ def test_the_callers_loops_are_not_started() -> None:
     before = loop.controller.sigma0  # type: ignore[attr-defined]
     simulate_batch([loop], 0.05, 1e-3)
     assert loop.controller.sigma0 == before  # type: ignore[attr-defined]
+
+
+def test_a_limit_cycle_member_is_not_settled() -> None:
+    """Member 103 of ``slfm_robustness`` under the paper's design: its linear loop is unstable
+    and the saturation holds it in a ±10 V limit cycle. Its error happens to be inside the 2 %
+    band at the last sample before transient_end, so the old "settled" (a finite settling time
+    of the step) counted it; the band throughout the last quarter of the window does not.
+    Member 0 (linearly stable) settles by either reading."""
+    sc = load_scenario("slfm_robustness")
+    u = sc.uncertainty
+    assert u is not None
+    draws = u.draws(0, 104)
+    draws = [draws[0], draws[103]]
+    loop = sc.build_loop("proposed")
+    batch = simulate_batch(
+        plant_batch(loop, [u.plant(d) for d in draws]), sc.horizon, sc.step,
+        transient_end=sc.transient_end, keep_trajectories=True,
+    )  # fmt: skip
+    assert batch.trajectories is not None and not batch.diverged.any()
+    arr = u.arrays(draws)
+    _, linear = census(linear_loop(loop), arr.A, arr.Bu, arr.C)
+    assert list(linear) == [True, False]
+    cycle = batch.trajectories[1]
+    late = (cycle.t > 8.0) & (cycle.t < sc.transient_end)
+    assert np.abs(cycle.e[late]).max() > 0.3  # 30 times the band: a limit cycle
+    assert np.mean(np.abs(cycle.u[late]) >= 10.0 - 1e-9) > 0.5  # at the DAC limit most of the time
+    k = int(np.searchsorted(cycle.t, sc.transient_end)) - 1
+    assert abs(cycle.e[k]) <= 0.02 * 0.523  # in the band at the window's last sample ...
+    assert np.isfinite(batch.indices["settling_time_s"][1])  # ... so the old reading said settled
+    assert list(batch.settled) == [True, False]
+    for i, run in enumerate(batch.trajectories):
+        assert settled(run.t, run.y, run.r, sc.transient_end) == batch.settled[i]

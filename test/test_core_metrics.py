@@ -11,6 +11,9 @@ Truth used here
   |e(t)| = 0.02 between the last extremum above the band and the next zero crossing
   (found independently with scipy.optimize.brentq).
 * First-order response y = 1 - e^{-t/tau}: no overshoot, 2 % settling time tau ln 50.
+* "Settled" (in the band throughout the window's last quarter and at the end): the first-order
+  response enters the band at tau ln 50, so it is settled exactly when that is before 3/4 of
+  the window; a limit cycle 1 + 0.5 sin(2 pi t) is in the band near each zero crossing only.
 """
 
 from __future__ import annotations
@@ -19,7 +22,13 @@ import numpy as np
 import pytest
 import scipy.optimize
 
-from egeso_smc_ros.core.metrics import INDEX_NAMES, overshoot, performance_indices, settling_time
+from egeso_smc_ros.core.metrics import (
+    INDEX_NAMES,
+    overshoot,
+    performance_indices,
+    settled,
+    settling_time,
+)
 
 T = 5.0
 t = np.linspace(0.0, T, 20001)
@@ -124,3 +133,24 @@ def test_regulation_settling_band_is_relative_to_the_peak() -> None:
     y = tt * np.exp(1 - tt)
     exact = scipy.optimize.brentq(lambda s: s * np.exp(1 - s) - 0.02, 1.0, 12.0)
     assert settling_time(tt, y, 0.0, 0.0) == pytest.approx(exact, abs=2 * dt)
+
+
+def test_settled_is_the_band_throughout_the_last_quarter_and_at_the_end() -> None:
+    dt = 1e-3
+    tt = np.arange(0.0, 14.0 + dt / 2, dt)
+    r = np.ones_like(tt)
+    window = 11.0  # transient_end: the window is t < 11, 11000 samples, its last quarter 2750
+    entry = window * 0.75  # 8.25 s: settled iff tau ln 50 is before the hold starts
+    for tau, want in ((entry / np.log(50.0) * 0.99, True), (entry / np.log(50.0) * 1.01, False)):
+        assert settled(tt, 1 - np.exp(-tt / tau), r, window) is want
+    # A limit cycle crossing r at the window's last sample: settling_time finds a "settling" ...
+    cycle = 1 + 0.5 * np.sin(2 * np.pi * (tt - window + dt))
+    w = tt < window
+    assert abs(cycle[w][-1] - 1) < 0.02 and np.isfinite(settling_time(tt[w], cycle[w], 1.0, 0.0))
+    assert not settled(tt, cycle, r, window)  # ... settled does not
+    # Settled before the disturbance but never back in the band after it: not settled.
+    y = 1 - np.exp(-tt / 0.2) + np.where(tt >= window, 0.1, 0.0)
+    assert not settled(tt, y, r, window)
+    assert settled(tt, y, r + np.where(tt >= window, 0.1, 0.0), window)  # the end is judged against r
+    assert settled(tt, 1 - np.exp(-tt / 0.2), r)  # no window: the whole run
+    assert not settled(tt, np.where(tt > 5, np.nan, 1.0), r, window)  # a diverged run

@@ -31,6 +31,8 @@ import yaml
 
 from egeso_smc_ros import sweep
 from egeso_smc_ros.core.batch import BATCH_INDEX_NAMES, member_loop, member_sensor
+from egeso_smc_ros.core.linear_loop import linear_loop
+from egeso_smc_ros.core.metrics import settled
 from egeso_smc_ros.core.plant import preset
 from egeso_smc_ros.core.scenario import find_scenario, load_scenario
 from egeso_smc_ros.core.simulation import ClosedLoop, simulate
@@ -77,7 +79,9 @@ def _run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]
 
 
 def _truth(path: Path, key: str, member: int, horizon: float) -> tuple[dict[str, float], float | None]:
-    """Member ``member``'s indices and divergence time by the single-run engine."""
+    """Member ``member``'s indices and divergence time by the single-run engine; ``settled``
+    (metrics.settled of the run) and the linear loop's decay rate on its plant (its own poles)
+    among the indices."""
     sc = load_scenario(path)
     u = sc.uncertainty
     assert u is not None
@@ -91,11 +95,18 @@ def _truth(path: Path, key: str, member: int, horizon: float) -> tuple[dict[str,
     res = simulate(
         member_loop(loop, draw.disturbance_scale), horizon, draw.sample_time, sc.mode, sensor=sensor
     )
+    lin = linear_loop(nominal)
+    if sc.mode == "sampled":
+        poles = lin.poles(loop.plant, draw.sample_time, draw.delay_samples)
+        rate = float(np.log(np.max(np.abs(poles))) / draw.sample_time)
+    else:
+        rate = float(np.max(lin.poles(loop.plant).real))
+    census = {"linear_decay_rate": rate, "linear_stable": float(rate < 0)}
     if res.diverged_at is not None:
-        return res.indices(), res.diverged_at
+        return {**res.indices(), **census, "settled": 0.0}, res.diverged_at
     want = res.summary(sc.transient_end)
     want["peak_abs_alpha"] = want.pop("peak_abs_x2")
-    return want, None
+    return {**want, **census, "settled": float(settled(res.t, res.y, res.r, sc.transient_end))}, None
 
 
 def _check_member(rows: dict[str, np.ndarray], path: Path, key: str, member: int, horizon: float) -> None:
@@ -116,7 +127,7 @@ def _check_member(rows: dict[str, np.ndarray], path: Path, key: str, member: int
             assert np.isnan(got), (key, member, name, got)
             continue
         assert abs(got - value) <= RTOL * max(abs(value), 1e-300), (key, member, name, got, value)
-    assert set(want) <= set(BATCH_INDEX_NAMES)
+    assert set(want) <= {*BATCH_INDEX_NAMES, "settled", "linear_stable", "linear_decay_rate"}
 
 
 # --- rows ------------------------------------------------------------------------------------------
@@ -150,8 +161,10 @@ def test_rows_equal_the_single_runs_of_their_members(
     for key in ("proposed", "gesobc"):
         mine = (rows["controller"] == key) & ~rows["diverged"]
         assert summary[key]["fraction_stable"] == mine.sum() / 6
-        settled = mine & np.isfinite(rows["settling_time_s"])
-        assert summary[key]["fraction_settled"] == settled.sum() / 6
+        assert summary[key]["fraction_settled"] == (mine & rows["settled"]).sum() / 6
+        assert (
+            summary[key]["fraction_linear_stable"] == rows["linear_stable"][rows["controller"] == key].mean()
+        )
         for q, p in sw.QUANTILES.items():
             assert summary[key]["indices"]["IAE"][q] == np.percentile(rows["IAE"][mine], p)
     js = yaml.safe_load((out / "summary.json").read_text())

@@ -79,7 +79,7 @@ from .affine_rk4 import (
 from .compensator import compensator_zoh
 from .controllers import EGESOBC, LESOSMC, Controller, _SlidingModeController
 from .errors import ConfigurationError
-from .metrics import INDEX_NAMES, settling_time
+from .metrics import INDEX_NAMES, SETTLED_HOLD_FRACTION, settling_time
 from .plant import INTERNAL_TERMS, LinearPlant
 from .profiles import Profile
 from .result import SimulationResult
@@ -142,6 +142,9 @@ class BatchResult:
     diverged, diverged_at
         Per member: whether it left the finite range, and the time of the first sample that
         did (NaN when it did not); the single run's ``diverged_at``.
+    settled
+        Per member: :func:`~.metrics.settled` of its run (in the band throughout the final part
+        of the window t < transient_end and at the end), so that a limit cycle is not settled.
     trajectories
         With ``keep_trajectories``: one :class:`~.result.SimulationResult` per member, as
         :func:`~.simulation.simulate` records it; else ``None``.
@@ -153,6 +156,7 @@ class BatchResult:
     indices: dict[str, np.ndarray]
     diverged: np.ndarray
     diverged_at: np.ndarray
+    settled: np.ndarray
     trajectories: list[SimulationResult] | None = None
 
     @property
@@ -427,6 +431,7 @@ class _Indices:
         self.y_min = np.full(size, np.inf)
         self.max_err = np.zeros(size)
         self.last_outside = np.full(size, -1, dtype=np.int64)
+        self.end_error = np.full(size, math.nan)  # |y - r| at the run's last sample
 
     def add(
         self,
@@ -484,6 +489,8 @@ class _Indices:
             self.sign = np.sign(size)
             self.size_abs = np.abs(size)
             self.regulation = ~(self.size_abs > 1e-12)
+        if k0 + b == len(self.t):  # the block holds the run's last sample
+            self.end_error = np.abs(e[-1])
         w = min(b, max(0, self.window_end - k0))  # samples of this block in the window
         if w:
             yw = y[:w]
@@ -530,9 +537,20 @@ class _Indices:
         bad = diverged | empty | (self.window_end == 0)
         out["overshoot_percent"] = np.where(bad, math.nan, over)
         out["settling_time_s"] = np.where(bad, math.nan, settle)
+
         out["peak_abs_alpha"] = np.where(empty | ~np.isfinite(self.peak_alpha), math.nan, self.peak_alpha)
         out["peak_abs_u"] = np.where(empty, math.nan, self.peak_u)
         return out
+
+    def settled(self, diverged: np.ndarray) -> np.ndarray:
+        """:func:`~.metrics.settled` per member: in the band over the window's last hold
+        samples (the last outside sample before them) and at the run's last sample."""
+        hold = max(1, round(SETTLED_HOLD_FRACTION * self.window_end))
+        scale = np.where(self.regulation, self.max_err, self.size_abs)
+        with np.errstate(invalid="ignore"):
+            at_end = self.end_error <= SETTLING_BAND * scale
+        ok = ~diverged & (self.count > 0) & (self.window_end > 0)
+        return ok & (self.last_outside < self.window_end - hold) & at_end
 
 
 # --- the engine -------------------------------------------------------------------------------
@@ -634,6 +652,7 @@ def simulate_batch(
         indices=acc.result(diverged),
         diverged=diverged,
         diverged_at=diverged_at,
+        settled=acc.settled(diverged),
         trajectories=trajectories,
     )
 

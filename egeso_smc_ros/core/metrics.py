@@ -61,3 +61,38 @@ def settling_time(t: np.ndarray, y: np.ndarray, r_final: float, y0: float, band:
     if last == len(t) - 1:
         return float("nan")
     return float(t[last + 1] - t[0])
+
+
+#: "Settled" needs the band throughout this final fraction of the pre-disturbance window.
+SETTLED_HOLD_FRACTION = 0.25
+
+
+def settled(
+    t: np.ndarray,
+    y: np.ndarray,
+    r: np.ndarray,
+    transient_end: float | None = None,
+    band: float = 0.02,
+    hold_fraction: float = SETTLED_HOLD_FRACTION,
+) -> bool:
+    """Whether a run settled: y in the band throughout the final part of the step's window and
+    at the end of the run, so that no limit cycle can count.
+
+    The window is t < ``transient_end`` (the step before a disturbance; default the whole run),
+    its final part its last ``hold_fraction`` of samples (at least one). The band is
+    :func:`settling_time`'s: ``band`` times the step size |r_final - y0| (r_final the set point
+    at the window's last sample), or, for a regulation run, times the largest |y - r_final| in the
+    window. At the end the error is |y - r| at the last sample, against the same band.
+    """
+    t, y, r = (np.asarray(a, dtype=float) for a in (t, y, r))
+    window = t < transient_end if transient_end is not None else np.ones(len(t), bool)
+    w = int(np.count_nonzero(window))
+    if w == 0 or not np.all(np.isfinite(y)):
+        return False
+    r_final = float(r[w - 1])
+    err = np.abs(y[:w] - r_final)
+    size = abs(r_final - float(y[0]))
+    scale = size if size > 1e-12 else float(np.max(err))
+    hold = max(1, round(hold_fraction * w))
+    limit = band * scale
+    return bool(np.all(err[w - hold :] <= limit) and abs(y[-1] - r[-1]) <= limit)

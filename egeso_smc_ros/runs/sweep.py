@@ -24,19 +24,30 @@ The output folder
     The merged rows of the chosen controllers (controller, member order), streamed chunk by
     chunk.
 ``summary.json``, ``summary.md``
-    Per controller: fraction stable (did not diverge), fraction settled (stable and in the 2 %
-    band of the step before ``transient_end``; a bounded, saturated limit cycle is stable but
-    not settled), and the median and 5th / 95th percentiles of each index over the members
-    that stayed stable (a diverged member's indices cover only the samples before it left the
-    finite range; it is counted in the stable fraction instead).
+    Per controller: fraction stable (did not diverge), fraction settled (in the 2 % band
+    throughout the last quarter of the step's window before ``transient_end`` and at the end of
+    the run, :func:`~egeso_smc_ros.core.metrics.settled`: a bounded, saturated limit cycle is
+    stable but not settled), fraction linearly stable (the census below), and the median and
+    5th / 95th percentiles of each index over the members that stayed stable (a diverged
+    member's indices cover only the samples before it left the finite range; it is counted in
+    the stable fraction instead).
+
+Linear census
+-------------
+Beside its simulated outcome each member gets the eigenvalues of its linear closed loop (the
+nominal design on its plant, saturation off, :mod:`~egeso_smc_ros.core.linear_loop`): the
+continuous loop in a continuous sweep, the loop sampled at the member's sample time with its
+transport delay in a sampled one. No simulation: thousands of members a second.
 
 Rows
 ----
 ``controller``, ``member``, ``grid_point``, the varied parameters by their record names
 (``constants.Ks``, ``A[2,1]``, ``sample_time``, ...), the indices of
 :data:`~egeso_smc_ros.core.batch.BATCH_INDEX_NAMES` (IAE, ISE, ITAE, ITSE, control ITAE,
-overshoot [%], 2 % settling time [s], peak |alpha| [rad], peak |u|), ``diverged`` and
-``diverged_at`` [s] (NaN when stable).
+overshoot [%], 2 % settling time [s], peak |alpha| [rad], peak |u|), ``diverged``,
+``diverged_at`` [s] (NaN when stable), ``settled``, ``linear_stable`` and
+``linear_decay_rate`` [1/s] (the slowest decay rate of the linear loop: its spectral abscissa,
+or ln of the sampled loop's spectral radius over the sample time; stable when negative).
 """
 
 from __future__ import annotations
@@ -58,17 +69,32 @@ import yaml
 
 from ..core.batch import BATCH_INDEX_NAMES, plant_batch, simulate_batch
 from ..core.errors import ConfigurationError
+from ..core.linear_loop import census, linear_loop
 from ..core.scenario import Scenario, find_scenario, parse_scenario
 from ..core.simulation import ClosedLoop
 from ..core.uncertainty import Uncertainty
 from .progress import StatusLine
 
-#: Version of the chunk and manifest layout.
-FORMAT = 1
+#: Version of the chunk and manifest layout (2: settled redefined, the linear census added).
+FORMAT = 2
 #: Default members per chunk.
 DEFAULT_CHUNK = 100
 #: Columns after the drawn parameters.
-RESULT_COLUMNS = (*BATCH_INDEX_NAMES, "diverged", "diverged_at")
+RESULT_COLUMNS = (
+    *BATCH_INDEX_NAMES,
+    "diverged",
+    "diverged_at",
+    "settled",
+    "linear_stable",
+    "linear_decay_rate",
+)
+#: What the summary's fractions and quantiles are over (its header).
+STATISTIC = (
+    "fraction stable (not diverged), settled (in the 2 % band throughout the last quarter of the "
+    "window before transient_end and at the end of the run) and linearly stable (eigenvalues of "
+    "the linear closed loop) over all members; p5 / p50 / p95 over the stable members (settling "
+    "time: over the members with one)"
+)
 #: Quantiles of the summary.
 QUANTILES = {"p5": 5.0, "p50": 50.0, "p95": 95.0}
 #: Display titles of the indices.
@@ -273,8 +299,9 @@ def run_chunk(job: SweepJob, chunk: Chunk) -> ChunkResult:
 def simulate_members(
     prepared: Prepared, loop: ClosedLoop, label: str, start: int, stop: int
 ) -> tuple[dict[str, np.ndarray], float, float]:
-    """Rows of members ``start .. stop - 1`` with the nominal design of ``loop``; also the
-    seconds spent drawing (draws, plants) and simulating."""
+    """Rows of members ``start .. stop - 1`` with the nominal design of ``loop``: the simulated
+    outcome and the linear census; also the seconds spent drawing (draws, plants) and
+    simulating."""
     t1 = time.perf_counter()
     u = prepared.uncertainty
     draws = u.draws(start, stop)
@@ -285,9 +312,10 @@ def simulate_members(
     t2 = time.perf_counter()
     n = len(draws)
     position = {d.member: k for k, d in enumerate(draws)}
-    out = {name: np.empty(n) for name in (*BATCH_INDEX_NAMES, "diverged_at")}
-    diverged = np.zeros(n, dtype=bool)
+    out = {name: np.empty(n) for name in (*BATCH_INDEX_NAMES, "diverged_at", "linear_decay_rate")}
+    flags = {name: np.zeros(n, dtype=bool) for name in ("diverged", "settled", "linear_stable")}
     sampled = prepared.mode == "sampled"
+    lin = linear_loop(loop)
     for dt, group, arr, plants in work:
         result = simulate_batch(
             plant_batch(loop, plants),
@@ -303,7 +331,15 @@ def simulate_members(
         for name in BATCH_INDEX_NAMES:
             out[name][rows] = result.indices[name]
         out["diverged_at"][rows] = result.diverged_at
-        diverged[rows] = result.diverged
+        flags["diverged"][rows] = result.diverged
+        flags["settled"][rows] = result.settled
+        for delay in np.unique(arr.delay_samples) if sampled else [0]:
+            mine = arr.delay_samples == delay if sampled else np.ones(len(group), bool)
+            rate, stable = census(
+                lin, arr.A[mine], arr.Bu[mine], arr.C[mine], dt if sampled else None, int(delay)
+            )
+            out["linear_decay_rate"][rows[mine]] = rate
+            flags["linear_stable"][rows[mine]] = stable
     t3 = time.perf_counter()
     records = [d.row() for d in draws]
     columns: dict[str, np.ndarray] = {"controller": np.array([label] * n, dtype=object)}
@@ -311,10 +347,8 @@ def simulate_members(
         values = [r[name] for r in records]
         integer = name in ("member", "grid_point") or all(isinstance(v, int) for v in values)
         columns[name] = np.array(values, dtype=np.int64 if integer else float)
-    for name in BATCH_INDEX_NAMES:
-        columns[name] = out[name]
-    columns["diverged"] = diverged
-    columns["diverged_at"] = out["diverged_at"]
+    for name in RESULT_COLUMNS:
+        columns[name] = flags[name] if name in flags else out[name]
     return columns, t2 - t1, t3 - t2
 
 
@@ -458,28 +492,33 @@ def merge(out: Path, chunks: Sequence[Chunk]) -> tuple[Path, Path]:
 
 
 def summarize(out: Path, chunks: Sequence[Chunk], controllers: Sequence[str]) -> dict[str, dict[str, Any]]:
-    """Per controller: members, fraction stable (did not diverge), fraction settled (stable and
-    within the 2 % band of the step before ``transient_end``: a bounded limit cycle is stable
-    but not settled), and p5 / p50 / p95 of each index over the stable members where it is
-    defined (the settling time over the settled ones; NaN where there are none, e.g. peak
-    |alpha| of a plant without a deflection)."""
+    """Per controller: members, fraction stable (did not diverge), fraction settled
+    (:func:`~egeso_smc_ros.core.metrics.settled`: in the 2 % band throughout the last quarter of
+    the step's window and at the end, so that a bounded limit cycle is stable but not settled),
+    fraction linearly stable (the census), and p5 / p50 / p95 of each index over the stable
+    members where it is defined (the settling time over the settled ones; NaN where there are
+    none, e.g. peak |alpha| of a plant without a deflection)."""
     summary: dict[str, dict[str, Any]] = {}
     for key in controllers:
         mine = [c for c in chunks if c.controller == key]
-        tables = list(read_chunks(out, mine, [*BATCH_INDEX_NAMES, "diverged"]))
-        diverged = np.concatenate([t.column("diverged").to_numpy(zero_copy_only=False) for t in tables])
+        tables = list(read_chunks(out, mine, [*BATCH_INDEX_NAMES, "diverged", "settled", "linear_stable"]))
+
+        def column(name: str, tables: list[Any] = tables) -> np.ndarray:
+            return np.concatenate([t.column(name).to_numpy(zero_copy_only=False) for t in tables])
+
+        diverged = column("diverged")
         stable = ~diverged
-        settling = np.concatenate([t.column("settling_time_s").to_numpy() for t in tables])
-        settled = stable & np.isfinite(settling)
+        members = len(diverged)
         entry: dict[str, Any] = {
-            "members": len(diverged),
+            "members": members,
             "diverged": int(diverged.sum()),
-            "fraction_stable": float(stable.mean()) if len(diverged) else math.nan,
-            "fraction_settled": float(settled.mean()) if len(diverged) else math.nan,
+            "fraction_stable": float(stable.mean()) if members else math.nan,
+            "fraction_settled": float((stable & column("settled")).mean()) if members else math.nan,
+            "fraction_linear_stable": float(column("linear_stable").mean()) if members else math.nan,
             "indices": {},
         }
         for name in BATCH_INDEX_NAMES:
-            values = np.concatenate([t.column(name).to_numpy() for t in tables])[stable]
+            values = column(name)[stable]
             values = values[np.isfinite(values)]
             entry["indices"][name] = {
                 q: float(np.percentile(values, p)) if len(values) else math.nan for q, p in QUANTILES.items()
@@ -496,13 +535,20 @@ def summary_table(
     summary: Mapping[str, Mapping[str, Any]], labels: Mapping[str, str], markdown: bool = False
 ) -> str:
     """The summary as a table: stable fraction, then p50 [p5, p95] of each index."""
-    head = ["Controller", "stable", "settled", *(f"{TITLES[n]} p50 [p5, p95]" for n in BATCH_INDEX_NAMES)]
+    head = [
+        "Controller",
+        "stable",
+        "settled",
+        "linear stable",
+        *(f"{TITLES[n]} p50 [p5, p95]" for n in BATCH_INDEX_NAMES),
+    ]
     rows = []
     for key, entry in summary.items():
         cells = [
             labels.get(key, key),
             f"{100 * entry['fraction_stable']:.1f} % of {entry['members']}",
             f"{100 * entry['fraction_settled']:.1f} %",
+            f"{100 * entry['fraction_linear_stable']:.1f} %",
         ]
         for name in BATCH_INDEX_NAMES:
             q = entry["indices"][name]
@@ -514,9 +560,18 @@ def summary_table(
 def compact_table(
     summary: Mapping[str, Mapping[str, Any]], labels: Mapping[str, str], markdown: bool = False
 ) -> str:
-    """The short table for a terminal or a README: stable, settled, IAE p50 / p95, peak
-    |alpha| p95, peak |u| p95."""
-    head = ["Controller", "stable", "settled", "IAE p50", "IAE p95", "peak |alpha| p95 [rad]", "peak |u| p95"]
+    """The short table for a terminal or a README: stable, settled, linearly stable, IAE p50 /
+    p95, peak |alpha| p95, peak |u| p95."""
+    head = [
+        "Controller",
+        "stable",
+        "settled",
+        "linear stable",
+        "IAE p50",
+        "IAE p95",
+        "peak |alpha| p95 [rad]",
+        "peak |u| p95",
+    ]
     rows = []
     for key, entry in summary.items():
         ix = entry["indices"]
@@ -525,6 +580,7 @@ def compact_table(
                 labels.get(key, key),
                 f"{100 * entry['fraction_stable']:.1f} %",
                 f"{100 * entry['fraction_settled']:.1f} %",
+                f"{100 * entry['fraction_linear_stable']:.1f} %",
                 _g(ix["IAE"]["p50"]),
                 _g(ix["IAE"]["p95"]),
                 _g(ix["peak_abs_alpha"]["p95"]),
