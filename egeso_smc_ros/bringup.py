@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from .core.errors import ConfigurationError, DesignError
+from .core.margins import margin_warnings
 from .core.sampled import LOCKSTEP, TIMING_MODES
 from .core.scenario import load_scenario
 from .runs.closed_loop import LAYOUTS, default_bag_name, run_closed_loop
@@ -54,6 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     progress = None
     try:
         scenario = load_scenario(args.scenario)
+        sys.stderr.writelines(f"bringup: {line}\n" for line in margin_warnings(scenario, [args.controller]))
         # On a terminal, and not with --json (scripted use): quiet otherwise.
         horizon = scenario.horizon if args.duration is None else args.duration
         label = f"{args.scenario}/{args.controller}"

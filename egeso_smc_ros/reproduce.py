@@ -25,6 +25,7 @@ from typing import Any
 import yaml
 
 from .core.errors import ConfigurationError, DesignError
+from .core.margins import margin_warnings
 from .core.metrics import INDEX_NAMES
 from .core.scenario import Scenario, load_scenario
 from .core.simulation import SIMULATION_MODES, SimulationResult, simulate
@@ -197,6 +198,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigurationError, DesignError) as exc:
         print(f"reproduce: {exc}", file=sys.stderr)
         return 2
+    sys.stderr.writelines(f"reproduce: {line}\n" for line in margin_warnings(scenario, keys, args.mode))
     for message in notes:
         print(f"note: {message}", file=sys.stderr)
     for key, res in results.items():

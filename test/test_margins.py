@@ -33,6 +33,7 @@ from egeso_smc_ros.core.margins import (
     TOLERANCE,
     design_margins,
     margin_warning,
+    margin_warnings,
     scenario_margins,
     stability_margins,
 )
@@ -240,3 +241,36 @@ def test_command_refuses_bad_input_in_one_line(tmp_path: Path, capsys: pytest.Ca
     assert margins_cli.main([str(odd)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "unknown constant 'Kz'" in err
+
+
+# --- the warning where the user designs --------------------------------------------------------------
+
+
+def test_margin_warnings_name_the_constant_and_agree_with_the_full_search() -> None:
+    """The warning searches only up to the threshold (a coarser grid): its margin is the full
+    search's (the same bisection), and a design whose margins are all wider gives no line."""
+    sc = load_scenario("slfm_robustness")
+    lines = margin_warnings(sc)
+    assert lines == [
+        "warning: Proposed: smallest stability margin Kt -6.0 % (under 10 %): the linear loop loses "
+        "stability when Kt is 6.0 % below nominal"
+    ]
+    full = _by_label(design_margins(sc, "proposed"))
+    near = _by_label(design_margins(sc, "proposed", within=0.1))
+    for name in ("Ks", "Rm", "Kt", "Km"):
+        for a, b in ((near[name].up, full[name].up), (near[name].down, full[name].down)):
+            assert (a is None and (b is None or b > 10.0)) or a == pytest.approx(b, abs=100 * TOLERANCE)
+    assert margin_warnings(sc, ["lesosmc"], threshold_pct=13.0) == [
+        "warning: LESOSMC: smallest stability margin Kt -12.0 % (under 13 %): the linear loop loses "
+        "stability when Kt is 12.0 % below nominal"
+    ]
+    assert margin_warnings(load_scenario("example1")) == []  # the default ±10 % set: nothing near
+
+
+def test_reproduce_says_the_warning(capsys: pytest.CaptureFixture[str]) -> None:
+    from egeso_smc_ros import reproduce
+
+    assert reproduce.main(["slfm_robustness", "--controllers", "gesobc,proposed"]) == 0
+    err = capsys.readouterr().err
+    assert "reproduce: warning: Proposed: smallest stability margin Kt -6.0 %" in err
+    assert "GESOBC: smallest" not in err

@@ -48,6 +48,8 @@ BOUNDED_BY_ONE = ("constants.eta_g", "constants.eta_m")
 GRID_POINTS = 200
 #: The smallest distance on the grid, as a fraction of nominal.
 GRID_START = 1e-3
+#: Grid points per direction when the search stops at a threshold (``within``: the warning).
+WITHIN_GRID_POINTS = 60
 #: Bisection tolerance on a margin, as a fraction of nominal (0.001 %).
 TOLERANCE = 1e-5
 #: Below this smallest margin [%] the command lines and the controller node warn.
@@ -185,15 +187,17 @@ def search_range(name: str, nominal: float) -> tuple[float, float]:
     return low, high
 
 
-def first_loss(stable: Callable[[np.ndarray], np.ndarray], limit: float) -> float | None:
+def first_loss(
+    stable: Callable[[np.ndarray], np.ndarray], limit: float, points: int = GRID_POINTS
+) -> float | None:
     """The smallest distance delta in (0, ``limit``] at which ``stable`` fails, or None.
 
     ``stable`` maps distances (fractions of nominal, an array) to booleans. A geometric grid of
-    :data:`GRID_POINTS` from :data:`GRID_START`, then bisection to :data:`TOLERANCE`.
+    ``points`` from :data:`GRID_START`, then bisection to :data:`TOLERANCE`.
     """
     if limit <= 0:
         return None
-    grid = np.geomspace(min(GRID_START, limit), limit, GRID_POINTS)
+    grid = np.geomspace(min(GRID_START, limit), limit, points)
     ok = np.asarray(stable(grid), dtype=bool)
     if ok.all():
         return None
@@ -236,6 +240,7 @@ def stability_margins(
     delay_samples: int = 0,
     names: Sequence[str] | None = None,
     cache: PlantCache | None = None,
+    within: float | None = None,
 ) -> tuple[Margin, ...]:
     """One-parameter stability margins of the design ``lin`` around ``uncertainty``'s nominal
     plant (the module docstring says how).
@@ -250,6 +255,9 @@ def stability_margins(
         Judge the loop sampled at ``dt`` (with that delay of y) instead of the continuous one.
     cache
         Plants already built for ``uncertainty`` (share one across designs).
+    within
+        Search only distances up to this fraction of nominal (on :data:`WITHIN_GRID_POINTS`):
+        enough to tell whether a margin is under a threshold, at a fraction of the cost.
     """
     cache = cache if cache is not None and cache.uncertainty is uncertainty else PlantCache(uncertainty)
     quantities = plant_quantities(uncertainty)
@@ -263,7 +271,7 @@ def stability_margins(
 
     p = uncertainty.nominal_plant
     nominal_ok = bool(stable_on((p.A[None], p.Bu[:, 0][None], p.C[0][None]))[0])
-    return tuple(_margin(stable_on, cache, name, nominal, nominal_ok) for name, nominal in quantities)
+    return tuple(_margin(stable_on, cache, name, nominal, nominal_ok, within) for name, nominal in quantities)
 
 
 def _margin(
@@ -272,9 +280,13 @@ def _margin(
     name: str,
     nominal: float,
     nominal_ok: bool,
+    within: float | None = None,
 ) -> Margin:
     """Both directions of one quantity (0 when the nominal loop is already unstable)."""
     low, high = search_range(name, nominal)
+    points = GRID_POINTS
+    if within is not None:
+        low, high, points = max(low, 1.0 - within), min(high, 1.0 + within), WITHIN_GRID_POINTS
     found: dict[int, float | None] = {}
     for sign, limit in ((+1, high - 1.0), (-1, 1.0 - low)):
         if not nominal_ok:
@@ -284,7 +296,7 @@ def _margin(
         def stable(deltas: np.ndarray, sign: int = sign) -> np.ndarray:
             return stable_on(cache.stacks(name, nominal * (1.0 + sign * np.asarray(deltas))))
 
-        loss = first_loss(stable, limit)
+        loss = first_loss(stable, limit, points)
         found[sign] = None if loss is None else 100.0 * loss
     return Margin(name, nominal, found[+1], found[-1], 100.0 * (high - 1.0), 100.0 * (1.0 - low))
 
@@ -296,6 +308,7 @@ def design_margins(
     loop: str | None = None,
     dt: float | None = None,
     cache: PlantCache | None = None,
+    within: float | None = None,
 ) -> DesignMargins:
     """Poles and margins of the scenario's controller ``key`` (or of ``spec``, a re-tuned
     version of it), designed on the scenario's nominal plant.
@@ -309,6 +322,8 @@ def design_margins(
         The sample period (default: the scenario's step).
     cache
         Plants already built for the scenario's uncertainty (:func:`scenario_margins` shares one).
+    within
+        Search only up to this fraction of nominal (:func:`stability_margins`).
 
     Raises
     ------
@@ -332,7 +347,9 @@ def design_margins(
         uncertainty, source = cache.uncertainty, cache.source
     else:
         uncertainty, source = scenario_uncertainty(scenario)
-    margins = stability_margins(lin, uncertainty, step if mode == "sampled" else None, cache=cache)
+    margins = stability_margins(
+        lin, uncertainty, step if mode == "sampled" else None, cache=cache, within=within
+    )
     return DesignMargins(
         key=key,
         label=scenario.label(key) if key in scenario.controllers else key,
@@ -373,6 +390,40 @@ def margin_warning(dm: DesignMargins, threshold_pct: float = WARN_BELOW_PCT) -> 
         f"{threshold_pct:g} %): the linear loop loses stability when {margin.label} is "
         f"{pct:.1f} % {'above' if direction == 'up' else 'below'} nominal"
     )
+
+
+def margin_warnings(
+    scenario: Scenario,
+    keys: Sequence[str] | None = None,
+    loop: str | None = None,
+    dt: float | None = None,
+    threshold_pct: float = WARN_BELOW_PCT,
+) -> list[str]:
+    """The warning lines of the controllers ``keys`` (default: all) of ``scenario``: one per
+    design whose smallest margin over the scenario's uncertainty (or the default ±10 % set,
+    :func:`scenario_uncertainty`) is under ``threshold_pct``, naming the quantity and the margin
+    (:func:`margin_warning`); one for a design whose margins cannot be computed, naming why.
+    Each line starts with ``warning:``.
+    ``loop`` and ``dt`` as :func:`design_margins` (a node passes ``sampled`` and its period).
+    Nothing is printed or logged: the caller says the lines where its user reads them."""
+    from .errors import DesignError
+
+    lines = []
+    try:
+        uncertainty, source = scenario_uncertainty(scenario)
+    except ConfigurationError as exc:
+        return [f"warning: stability margins not computed: {exc}"]
+    cache = PlantCache(uncertainty, source)
+    for key in keys if keys is not None else list(scenario.controllers):
+        try:
+            dm = design_margins(scenario, key, loop=loop, dt=dt, cache=cache, within=threshold_pct / 100)
+        except (ConfigurationError, DesignError) as exc:
+            lines.append(f"warning: {key}: stability margins not computed: {exc}")
+            continue
+        line = margin_warning(dm, threshold_pct)
+        if line is not None:
+            lines.append(f"warning: {line}")
+    return lines
 
 
 def _pct(value: float | None, sign: str) -> str:

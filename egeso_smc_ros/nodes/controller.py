@@ -21,6 +21,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
 from ..core.errors import ConfigurationError, DesignError
+from ..core.margins import margin_warnings
 from ..core.observer import Estimate, estimate_names
 from ..core.plant import default_output_joint
 from ..core.sampled import SampledController, elapsed_since, period_ns, stamp_seconds
@@ -94,6 +95,8 @@ class ControllerNode(Node):
         self.faults: list[str] = []
         self.stats = SampleStats()
         create_report_timer(self, self.publish_diagnostics)
+        for line in margin_warnings(self.scenario, [self.key], "sampled", self.dt):
+            self.get_logger().warning(line)
         self.get_logger().info(f"{self.key} ({controller.name}) at {1.0 / self.dt:.0f} Hz, {self.timing}")
 
     # ------------------------------------------------------------ parameters
