@@ -42,6 +42,7 @@ setup(
             "compare = egeso_smc_ros.compare:main",
             "sweep = egeso_smc_ros.sweep:main",
             "margins = egeso_smc_ros.margins:main",
+            "robust_design = egeso_smc_ros.robust_design:main",
         ],
     },
 )
