@@ -57,6 +57,20 @@ controllers:
     reaching_phase_elimination: true
     disturbance_derivative: estimate_rate                 # eq. 44 writes the rate of x-hat5
     observer: {k_d: 1, poles: [-20.0, -25.0, -30.0, -40.0, -50.0, -60.0], initial_state: zero, measurement_hold: foh}
+  proposed_robust:
+    label: Proposed (robust)
+    type: proposed
+    # The robust redesign of the proposed scheme (issue 19), found by
+    #   python -m egeso_smc_ros.robust_design slfm_robustness --trials 400 --seed 0
+    # (sliding poles -4.356, -4.481 +- 12.14j [c is their surface, c Bf = 1], k_s, alpha, c_d and the
+    # observer's bandwidth and spread searched; see the README). Its d-hat weight c_d is ~0: the
+    # paper's c_d = 1 puts a pole in the right half-plane at a 6 % input-gain error.
+    surface: {c: [3.53242, -24.6033, 1.0, -1.11257], c_d: -0.002155}
+    k_s: 11.0
+    alpha: 9.23
+    reaching_phase_elimination: true
+    disturbance_derivative: estimate_rate
+    observer: {k_d: 1, poles: [-19.92, -28.4591, -40.6588, -58.0881, -82.9888, -118.564], initial_state: zero, measurement_hold: foh}
   proposed_paper_gain:
     label: Proposed (paper's L)
     type: proposed
