@@ -55,7 +55,9 @@ def main(argv: list[str] | None = None) -> int:
     progress = None
     try:
         scenario = load_scenario(args.scenario)
-        sys.stderr.writelines(f"bringup: {line}\n" for line in margin_warnings(scenario, [args.controller]))
+        sys.stderr.writelines(
+            f"bringup: warning: {w}\n" for w in margin_warnings(scenario, [args.controller])
+        )
         # On a terminal, and not with --json (scripted use): quiet otherwise.
         horizon = scenario.horizon if args.duration is None else args.duration
         label = f"{args.scenario}/{args.controller}"

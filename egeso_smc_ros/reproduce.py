@@ -198,7 +198,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigurationError, DesignError) as exc:
         print(f"reproduce: {exc}", file=sys.stderr)
         return 2
-    sys.stderr.writelines(f"reproduce: {line}\n" for line in margin_warnings(scenario, keys, args.mode))
+    sys.stderr.writelines(f"reproduce: warning: {w}\n" for w in margin_warnings(scenario, keys, args.mode))
     for message in notes:
         print(f"note: {message}", file=sys.stderr)
     for key, res in results.items():

@@ -252,7 +252,7 @@ def test_margin_warnings_name_the_constant_and_agree_with_the_full_search() -> N
     sc = load_scenario("slfm_robustness")
     lines = margin_warnings(sc)
     assert lines == [
-        "warning: Proposed: smallest stability margin Kt -6.0 % (under 10 %): the linear loop loses "
+        "Proposed: smallest stability margin Kt -6.0 % (under 10 %): the linear loop loses "
         "stability when Kt is 6.0 % below nominal"
     ]
     full = _by_label(design_margins(sc, "proposed"))
@@ -261,7 +261,7 @@ def test_margin_warnings_name_the_constant_and_agree_with_the_full_search() -> N
         for a, b in ((near[name].up, full[name].up), (near[name].down, full[name].down)):
             assert (a is None and (b is None or b > 10.0)) or a == pytest.approx(b, abs=100 * TOLERANCE)
     assert margin_warnings(sc, ["lesosmc"], threshold_pct=13.0) == [
-        "warning: LESOSMC: smallest stability margin Kt -12.0 % (under 13 %): the linear loop loses "
+        "LESOSMC: smallest stability margin Kt -12.0 % (under 13 %): the linear loop loses "
         "stability when Kt is 12.0 % below nominal"
     ]
     assert margin_warnings(load_scenario("example1")) == []  # the default ±10 % set: nothing near

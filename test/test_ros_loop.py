@@ -202,6 +202,7 @@ def test_bringup_cli_reports_core_indices(ros_domain: int, tmp_path: Path) -> No
     assert data is not None, "no JSON file written"
     # What it prints: a header with the sample count, the indices and the loop figures.
     assert f"{samples} samples" in stdout, stdout
+    assert "bringup: warning: Proposed: smallest stability margin Jl +5.5 %" in stdout, stdout  # issue 19
     for key in ("IAE", "ISE", "ITAE", "ITSE", "control_ITAE"):
         match = re.search(rf"^\s+{key}\s+(\S+)$", stdout, re.MULTILINE)
         assert match, f"{key} not printed:\n{stdout}"

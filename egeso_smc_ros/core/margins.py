@@ -403,7 +403,7 @@ def margin_warnings(
     design whose smallest margin over the scenario's uncertainty (or the default ±10 % set,
     :func:`scenario_uncertainty`) is under ``threshold_pct``, naming the quantity and the margin
     (:func:`margin_warning`); one for a design whose margins cannot be computed, naming why.
-    Each line starts with ``warning:``.
+    The caller says how it is a warning (``warning:`` on a command line, a WARN log in a node).
     ``loop`` and ``dt`` as :func:`design_margins` (a node passes ``sampled`` and its period).
     Nothing is printed or logged: the caller says the lines where its user reads them."""
     from .errors import DesignError
@@ -412,17 +412,17 @@ def margin_warnings(
     try:
         uncertainty, source = scenario_uncertainty(scenario)
     except ConfigurationError as exc:
-        return [f"warning: stability margins not computed: {exc}"]
+        return [f"stability margins not computed: {exc}"]
     cache = PlantCache(uncertainty, source)
     for key in keys if keys is not None else list(scenario.controllers):
         try:
             dm = design_margins(scenario, key, loop=loop, dt=dt, cache=cache, within=threshold_pct / 100)
         except (ConfigurationError, DesignError) as exc:
-            lines.append(f"warning: {key}: stability margins not computed: {exc}")
+            lines.append(f"{key}: stability margins not computed: {exc}")
             continue
         line = margin_warning(dm, threshold_pct)
         if line is not None:
-            lines.append(f"warning: {line}")
+            lines.append(line)
     return lines
 
 
