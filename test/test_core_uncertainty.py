@@ -318,7 +318,7 @@ def test_arrays_stack_the_members() -> None:
 def test_slfm_robustness_scenario() -> None:
     sc = load_scenario("slfm_robustness")
     nominal = load_scenario("slfm")
-    assert list(sc.controllers) == ["gesobc", "egesobc", "lesosmc", "proposed"]
+    assert list(sc.controllers) == ["gesobc", "egesobc", "lesosmc", "proposed", "proposed_robust"]
     assert all(sc.controllers[k] == nominal.controllers[k] for k in sc.controllers)
     u = sc.uncertainty
     assert u is not None and u.n_members == 1000 and u.spec["samples"] == 1000
