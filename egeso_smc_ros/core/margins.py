@@ -22,6 +22,11 @@ the first unstable grid point is bisected against the last stable one to :data:`
 unstable window narrower than the grid spacing (4.7 % of the distance) could be missed; the
 tests compare with a dense scan. Which loop decides: the continuous one, or the one sampled at
 the step (``dt``), as the run it stands for.
+
+The warning at design time, :func:`margin_warnings`, is a pure function: it returns one line
+per design whose smallest margin is under :data:`WARN_BELOW_PCT`, naming the quantity and the
+margin, and searches only up to that threshold (``within``, :data:`WITHIN_GRID_POINTS`);
+``reproduce``, ``bringup`` and the controller node say the lines.
 """
 
 from __future__ import annotations
