@@ -19,8 +19,10 @@ Used by ``test/test_lifecycle.py`` (a few cycles) and ``bench/soak_lifecycle.py`
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from ros_harness import Probe, Processes, params_file
 
@@ -40,6 +42,7 @@ class CycleReport:
 
     cycles: int = 0
     transitions: int = 0
+    wrong_requests: int = 0
     refused_as_expected: int = 0
     wrongly_accepted: list[str] = field(default_factory=list)
     failed_transitions: list[str] = field(default_factory=list)
@@ -83,10 +86,45 @@ class VoltageWatch:
             self.violations.append((self.cycle, self.state, u))
 
 
-def run_cycles(folder: Path, cycles: int, probe: Probe) -> CycleReport:
-    """``cycles`` lifecycle cycles of a bridge in front of the fake driver; see the module."""
+class ServiceManager:
+    """Transitions by the bridge's ``change_state`` service from the probe (as nav2's lifecycle
+    manager sends them). :meth:`transition` is a step of the cycle, :meth:`request` a request
+    the state does not have; both return the answer's ``success``."""
+
+    def __init__(self, probe: Probe) -> None:
+        from lifecycle_msgs.srv import ChangeState
+
+        self.probe = probe
+        self.client = probe.node.create_client(ChangeState, "hardware_bridge/change_state")
+
+    def wait(self) -> None:
+        assert self.client.wait_for_service(timeout_sec=30.0), "no hardware_bridge/change_state"
+
+    def request(self, transition_id: int) -> bool:
+        from lifecycle_msgs.msg import Transition
+        from lifecycle_msgs.srv import ChangeState
+
+        answer = self.probe.call(self.client, ChangeState.Request(transition=Transition(id=transition_id)))
+        return bool(answer.success)
+
+    transition = request
+
+
+def run_cycles(
+    folder: Path,
+    cycles: int,
+    probe: Probe,
+    manager: Any = None,
+    processes: Callable[[Path], Processes] = Processes,
+    invalid_per_cycle: int | None = None,
+) -> CycleReport:
+    """``cycles`` lifecycle cycles of a bridge in front of the fake driver; see the module.
+
+    ``manager``: what sends the transitions (default :class:`ServiceManager`); ``processes``:
+    what starts the bridge and the driver; ``invalid_per_cycle``: how many of the wrong requests
+    of :data:`INVALID` go in each cycle, in turn (default all of them)."""
     from lifecycle_msgs.msg import Transition
-    from lifecycle_msgs.srv import ChangeState, GetState
+    from lifecycle_msgs.srv import GetState
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
@@ -95,6 +133,7 @@ def run_cycles(folder: Path, cycles: int, probe: Probe) -> CycleReport:
     extra = params_file(folder, "lifecycle.yaml", {"hardware_bridge": bridge, "fake_driver": common})
     args = ["--params-file", str(extra)]
     node, watch, report = probe.node, VoltageWatch(), CycleReport()
+    manager = manager or ServiceManager(probe)
     node.create_subscription(Float64MultiArray, COMMAND_TOPIC, watch.on_voltage, loop_qos(True, depth=1000))
     pub = node.create_publisher(JointState, "command", loop_qos(True, depth=100))
 
@@ -102,20 +141,22 @@ def run_cycles(folder: Path, cycles: int, probe: Probe) -> CycleReport:
         pub.publish(joint_state(time.time_ns(), ("motor",), effort=(COMMAND_V,)))
 
     node.create_timer(0.002, send_command)
-    change = node.create_client(ChangeState, "hardware_bridge/change_state")
     get = node.create_client(GetState, "hardware_bridge/get_state")
-
-    def request(transition_id: int) -> bool:
-        answer = probe.call(change, ChangeState.Request(transition=Transition(id=transition_id)))
-        report.transitions += 1
-        return bool(answer.success)
+    wrong = [(in_state, i) for in_state, ids in INVALID.items() for i in ids]
+    per_cycle = len(wrong) if invalid_per_cycle is None else invalid_per_cycle
+    sent_wrong = 0
 
     def state() -> str:
         return str(probe.call(get, GetState.Request()).current_state.label)
 
-    def refuse_all(in_state: str) -> None:
-        for transition_id in INVALID[in_state]:
-            if request(transition_id):
+    def refuse_some(in_state: str) -> None:
+        nonlocal sent_wrong
+        # This cycle's share of the wrong requests, taken in turn over the cycles.
+        share = {wrong[(watch.cycle * per_cycle + k) % len(wrong)] for k in range(per_cycle)}
+        for transition_id in [i for s, i in wrong if (s, i) in share and s == in_state]:
+            sent_wrong += 1
+            report.transitions += 1
+            if manager.request(transition_id):
                 report.wrongly_accepted.append(f"cycle {watch.cycle}: id {transition_id} in {in_state}")
             elif state() != in_state:
                 report.wrongly_accepted.append(f"cycle {watch.cycle}: id {transition_id} moved {in_state}")
@@ -125,7 +166,8 @@ def run_cycles(folder: Path, cycles: int, probe: Probe) -> CycleReport:
     def step(transition_id: int, goal: str) -> None:
         if transition_id == Transition.TRANSITION_ACTIVATE:
             watch.active = True  # voltages may flow from the moment it is asked
-        ok = request(transition_id)
+        ok = manager.transition(transition_id)
+        report.transitions += 1
         if transition_id in (Transition.TRANSITION_DEACTIVATE, Transition.TRANSITION_CLEANUP):
             watch.active, watch.flushing = False, transition_id == Transition.TRANSITION_DEACTIVATE
         watch.state = state()
@@ -134,20 +176,21 @@ def run_cycles(folder: Path, cycles: int, probe: Probe) -> CycleReport:
         probe.spin_for(0.05)  # a few driver samples and commands in each state
 
     start = time.monotonic()
-    with Processes(folder) as procs:
+    with processes(folder) as procs:
         procs.start_node("hardware_bridge", args)
         procs.start_node("fake_driver", args)
         try:
-            assert change.wait_for_service(timeout_sec=30.0) and get.wait_for_service(timeout_sec=30.0)
+            manager.wait()
+            assert get.wait_for_service(timeout_sec=30.0), "no hardware_bridge/get_state"
             probe.spin_until(lambda: node.count_publishers("driver/joint_states") > 0, 30.0, "driver", procs)
             probe.spin_for(0.5, procs)  # the bridge's graph knows the driver too
             for cycle in range(cycles):
                 watch.cycle = cycle
-                refuse_all("unconfigured")
+                refuse_some("unconfigured")
                 step(Transition.TRANSITION_CONFIGURE, "inactive")
-                refuse_all("inactive")
+                refuse_some("inactive")
                 step(Transition.TRANSITION_ACTIVATE, "active")
-                refuse_all("active")
+                refuse_some("active")
                 step(Transition.TRANSITION_DEACTIVATE, "inactive")
                 step(Transition.TRANSITION_CLEANUP, "unconfigured")
                 procs.check_alive()
@@ -159,6 +202,7 @@ def run_cycles(folder: Path, cycles: int, probe: Probe) -> CycleReport:
         report.exit_status = codes.get("hardware_bridge")
         if "Traceback" in procs.log("hardware_bridge") and report.crashed is None:
             report.crashed = procs.tail("hardware_bridge", 30)
+    report.wrong_requests = sent_wrong
     report.voltages_seen, report.nonzero_outside_active = watch.seen, watch.violations
     report.seconds = time.monotonic() - start
     return report

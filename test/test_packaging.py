@@ -64,7 +64,9 @@ def test_colcon_build_installs_every_executable(tmp_path: Path) -> None:
     # Build from a copy so that the build never writes into the source tree.
     src = tmp_path / "src" / "egeso_smc_ros"
     shutil.copytree(
-        ROOT, src, ignore=shutil.ignore_patterns(".venv", ".git", "build", "install", "log", "out")
+        ROOT,
+        src,
+        ignore=shutil.ignore_patterns(".venv", ".ros2cli", ".git", "build", "install", "log", "out"),
     )
     build = subprocess.run(
         [

@@ -69,6 +69,10 @@ class ControllerNode(Node):
         self.dt_ns = period_ns(self.dt)
         self.estimate_names = estimate_names(plant.state_names, observer.k_d)
         self.n = plant.n
+        # Before the publishers: a peer that sees them takes this node for ready (the margins
+        # take a while on a slow machine).
+        for line in margin_warnings(self.scenario, [self.key], "sampled", self.dt):
+            self.get_logger().warning(line)
         qos = loop_subscription_qos(self.timing == LOCKSTEP)
         self.pub_command = RecordedPublisher(self, JointState, "command")
         self.pub_state = RecordedPublisher(self, JointState, "controller_state")
@@ -95,8 +99,6 @@ class ControllerNode(Node):
         self.faults: list[str] = []
         self.stats = SampleStats()
         create_report_timer(self, self.publish_diagnostics)
-        for line in margin_warnings(self.scenario, [self.key], "sampled", self.dt):
-            self.get_logger().warning(line)
         self.get_logger().info(f"{self.key} ({controller.name}) at {1.0 / self.dt:.0f} Hz, {self.timing}")
 
     # ------------------------------------------------------------ parameters
@@ -198,7 +200,8 @@ class ControllerNode(Node):
                 return
         else:
             if self.latest_r is None:
-                self.log.warn("no_setpoint", "no set point received yet: holding 0 V")
+                # Start-up (real time: the generator's first set point is still on its way).
+                self.get_logger().info("no set point received yet: holding 0 V", once=True)
                 self.pub_command.publish(self.msg_command.encode(ns, effort=(0.0,)))
                 return
             r = self.latest_r

@@ -71,6 +71,15 @@ class Recorder(Node):
         self.finish_timeout = declare_float(
             self, "finish_timeout", 5.0, 0.1, 600, "on SIGINT/SIGTERM: take pending messages for at most [s]"
         )
+        self.topic_wait = declare_float(
+            self,
+            "topic_wait",
+            10.0,
+            0.0,
+            600.0,
+            "subscribe to ground_truth (the simulator's start signal, required_recorders) only once every"
+            " other topic is subscribed, or after this long [s]",
+        )
         metadata = {
             key: declare_string(self, key, "", f"{key} of the run (stored in the bag's metadata)")
             for key in ("scenario", "controller", "timing")
@@ -83,6 +92,8 @@ class Recorder(Node):
         if metadata["timing"] == "realtime" and topics == list(DEFAULT_TOPICS):
             topics.remove("/clock")  # real time has no sim time: nothing to wait for
         self.wanted = list(dict.fromkeys(self.resolve_topic_name(t) for t in topics))
+        self.start_signal = self.resolve_topic_name("ground_truth")
+        self.started_at, self.said_missing = time.monotonic(), False
         self.refused: dict[str, str] = {}
         self.subscribed: set[str] = set()
         self.conflicts: dict[str, str] = {}
@@ -96,13 +107,34 @@ class Recorder(Node):
 
     # ------------------------------------------------------------ discovery
     def discover(self) -> None:
-        """Subscribe to each wanted topic once a publisher of it is known."""
+        """Subscribe to each wanted topic once a publisher of it is known; to ground_truth last.
+
+        A lockstep simulator starts once the recorder subscribes to ground_truth
+        (``required_recorders``). The loop topics are volatile: a topic whose publisher this
+        recorder discovers after the start loses its first samples (seen: a controller discovered
+        after a whole 2 s run on a loaded machine, its topics empty in the bag). So ground_truth
+        waits for the others, for ``topic_wait`` s at most (a topic nobody publishes)."""
         for topic in self.wanted:
             if topic in self.subscribed or topic in self.refused:
+                continue
+            if topic == self.start_signal and not self.others_subscribed():
                 continue
             infos = self.get_publishers_info_by_topic(topic)
             if infos:
                 self.subscribe(topic, infos)
+
+    def others_subscribed(self) -> bool:
+        """Every wanted topic but ground_truth subscribed (or refused), or ``topic_wait`` over."""
+        done = self.subscribed | self.refused.keys()
+        missing = [t for t in self.wanted if t != self.start_signal and t not in done]
+        if not missing:
+            return True
+        if time.monotonic() - self.started_at < self.topic_wait:
+            return False
+        if not self.said_missing:
+            self.said_missing = True
+            self.get_logger().warning(f"no publisher after {self.topic_wait:g} s of: {', '.join(missing)}")
+        return True
 
     def check_types(self) -> None:
         """A publisher that appears later with another type than the recorded one: said once

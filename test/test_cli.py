@@ -1,0 +1,279 @@
+"""What a ROS user runs, with the upstream ``ros2`` command line (test/ros2_cli.py finds it).
+
+- ``ros2 launch`` of closed_loop.launch.py in each layout (one process or one per node, lockstep
+  or real time) with ``bag:=`` and ``duration:=``: the launch ends by itself with status 0 and
+  its bag holds every sample of every per-sample topic, no fault, and in lockstep the core's run.
+- Two namespaced lockstep arms launched side by side: each bag equals its controller's core run,
+  each arm on its own ``<namespace>/clock`` (a shared /clock would interleave two sim times).
+- ``ros2 lifecycle set`` through 20 cycles of the hardware bridge with the fake driver at 500 Hz
+  and commands flowing, with wrong requests by ``ros2 service call .../change_state``: the bridge
+  lives, refuses them, and the driver gets only 0 V outside active (test/lifecycle_manager.py).
+- ``ros2 param set`` of a gain the controller must refuse: the reason reaches the user, the
+  value stays.
+- ``ros2 security create_keystore`` and ``generate_artifacts`` with the installed policy: an
+  enclave with its keys and signed permissions for every enclave the policy names.
+
+Truths: the core's sampled loop (lockstep runs are bit-for-bit its run up to 1e-9), the
+scenario's sample count, the policy file read here with ElementTree.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import xml.etree.ElementTree as ET
+from collections.abc import Iterator
+from pathlib import Path
+from typing import ClassVar
+
+import numpy as np
+import pytest
+from lifecycle_manager import INVALID, run_cycles
+from ros2_cli import Ros2Cli, Ros2Processes, while_spinning
+from ros_harness import Probe, probe_node
+from test_ros_loop import TOL, core_sampled
+
+from egeso_smc_ros.core.scenario import load_scenario
+from egeso_smc_ros.runs.analysis import analyze_bag
+from egeso_smc_ros.runs.bag import BagContents, read_bag
+
+pytest.importorskip("rclpy")
+
+pytestmark = [pytest.mark.slow, pytest.mark.ros, pytest.mark.cli]
+
+LAUNCH = ("launch", "egeso_smc_ros", "closed_loop.launch.py")
+DURATION = 2.0
+#: Topics with one message per sample in every layout.
+PER_SAMPLE = ("ground_truth", "measurement", "estimate", "command", "controller_state", "joint_states")
+
+
+@pytest.fixture(scope="module")
+def cli(ros_domain: int, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Ros2Cli]:
+    cli = Ros2Cli(tmp_path_factory.mktemp("colcon"))
+    try:
+        yield cli
+    finally:
+        cli.run("daemon", "stop", timeout=30)  # `ros2 lifecycle set` may have started one
+
+
+@pytest.fixture
+def probe(cli: Ros2Cli) -> Iterator[Probe]:
+    with probe_node("cli_probe") as p:
+        yield p
+
+
+def launch(cli: Ros2Cli, folder: Path, name: str, *arguments: str, within: float = 180.0) -> str:
+    """``ros2 launch`` to its end; its output (fails on a non-zero status or a traceback)."""
+    log = folder / f"{name}.log"
+    proc = cli.start(*LAUNCH, *arguments, log=log)
+    try:
+        code = proc.wait(timeout=within)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        tail = log.read_text(errors="replace")[-3000:]
+        raise AssertionError(f"ros2 launch {name} still running after {within} s:\n{tail}") from None
+    out = log.read_text(errors="replace")
+    assert code == 0, f"ros2 launch {name}: status {code}\n{out[-3000:]}"
+    assert "Traceback" not in out, out[-3000:]
+    return out
+
+
+def last_status(contents: BagContents, role: str) -> dict[str, str]:
+    """The key-values of the last /diagnostics status of ``role`` in a bag."""
+    values: dict[str, str] = {}
+    for message in contents.messages("diagnostics"):
+        for status in message.msg.status:
+            if status.name.endswith(f"/{role}") or status.name == f"egeso_smc_ros: {role}":
+                values = {kv.key: kv.value for kv in status.values}
+    assert values, f"no {role} status in the bag"
+    return values
+
+
+def samples_of(scenario: str, duration: float) -> int:
+    return round(duration / load_scenario(scenario).step) + 1
+
+
+@pytest.mark.parametrize(
+    ("timing", "composed"),
+    [("lockstep", "true"), ("lockstep", "false"), ("realtime", "true"), ("realtime", "false")],
+    ids=["lockstep-composed", "lockstep-separate", "realtime-composed", "realtime-separate"],
+)
+def test_ros2_launch_ends_by_itself_with_a_complete_bag_and_no_fault(
+    cli: Ros2Cli, tmp_path: Path, timing: str, composed: str
+) -> None:
+    bag = tmp_path / "bag"
+    args = [f"timing:={timing}", f"composed:={composed}", f"duration:={DURATION}", f"bag:={bag}"]
+    launch(cli, tmp_path, "launch", *args)
+    contents = read_bag(bag)
+    n = samples_of("slfm", DURATION)
+    simulator = last_status(contents, "plant_simulator")
+    assert simulator["finished"] == "True", simulator
+    if timing == "lockstep":
+        counts = {topic: len(contents.messages(topic)) for topic in PER_SAMPLE}
+        assert counts == dict.fromkeys(PER_SAMPLE, n), counts
+        missed = 0
+    else:
+        # Real time on a busy machine may miss periods (the plant integrates through them and
+        # publishes the next): published + missed = n, each in the bag. The observer and the
+        # controller answer the latest sample (they may skip one under load): each of their
+        # messages answers a sample, once, in order, and the bag holds at least as many as their
+        # last report (<= 1 s before the end) said they had published.
+        missed = int(simulator["missed_periods"])
+        assert int(simulator["published ground_truth"]) == n - missed, simulator
+        stamps = {topic: [m.stamp_ns for m in contents.messages(topic)] for topic in PER_SAMPLE}
+        for topic in ("ground_truth", "joint_states"):
+            assert stamps[topic] == stamps["measurement"], topic
+        assert len(stamps["measurement"]) == n - missed
+        samples = set(stamps["measurement"])
+        for topic, role in (
+            ("estimate", "observer"),
+            ("command", "controller"),
+            ("controller_state", "controller"),
+        ):
+            got = stamps[topic]
+            assert set(got) <= samples and got == sorted(set(got)), topic
+            reported = int(last_status(contents, role)[f"published {topic}"])
+            assert reported > 0 and len(got) >= reported, (topic, len(got), reported)
+    analysed = analyze_bag(bag)
+    assert analysed.timing == timing and not analysed.truncated
+    gaps = sum(int(note.split()[0]) for note in analysed.notes if "missing samples" in note)
+    assert missed - 1 <= gaps <= missed, analysed.notes  # a period missed at the very end is no gap
+    assert analysed.faults == [], [f"{f.node}: {f.message}" for f in analysed.faults]
+    if timing == "lockstep":
+        ref = core_sampled("slfm", "proposed", DURATION)
+        np.testing.assert_array_equal(analysed.run.t, ref.t)
+        np.testing.assert_allclose(analysed.run.x, ref.x, rtol=0, atol=TOL)
+        np.testing.assert_allclose(analysed.run.u, ref.u, rtol=0, atol=TOL)
+        assert len(contents.messages("/clock")) == n
+
+
+def test_two_namespaced_arms_through_the_launch_file_each_run_their_own_core_loop(
+    cli: Ros2Cli, tmp_path: Path
+) -> None:
+    arms = {"arm1": "proposed", "arm2": "gesobc"}
+    procs = {}
+    for arm, controller in arms.items():
+        args = [f"namespace:={arm}", f"controller:={controller}", f"duration:={DURATION}"]
+        args.append(f"bag:={tmp_path / arm}")
+        procs[arm] = cli.start(*LAUNCH, *args, log=tmp_path / f"{arm}.log")
+    for arm, proc in procs.items():
+        code = proc.wait(timeout=180)
+        assert code == 0, (arm, (tmp_path / f"{arm}.log").read_text()[-3000:])
+    n = samples_of("slfm", DURATION)
+    for arm, controller in arms.items():
+        contents = read_bag(tmp_path / arm)
+        assert "/clock" not in contents.topics, sorted(contents.topics)
+        assert len(contents.topics[f"/{arm}/clock"]) == n
+        analysed = analyze_bag(tmp_path / arm)
+        assert analysed.controller == controller
+        ref = core_sampled("slfm", controller, DURATION)
+        np.testing.assert_array_equal(analysed.run.t, ref.t)
+        np.testing.assert_allclose(analysed.run.x, ref.x, rtol=0, atol=TOL)
+        np.testing.assert_allclose(analysed.run.u, ref.u, rtol=0, atol=TOL)
+        own = [f for f in analysed.faults if f.node.startswith(f"egeso_smc_ros: {arm}/")]
+        assert own == [], [f"{f.node}: {f.message}" for f in own]
+
+
+class CliManager:
+    """The lifecycle manager of a user at a terminal: ``ros2 lifecycle set`` for the cycle's
+    steps, ``ros2 service call .../change_state`` for the requests the state does not have
+    (``ros2 lifecycle set`` refuses those itself, before the node sees them)."""
+
+    LABELS: ClassVar[dict[int, str]] = {1: "configure", 2: "cleanup", 3: "activate", 4: "deactivate"}
+
+    def __init__(self, cli: Ros2Cli, probe: Probe, folder: Path) -> None:
+        self.cli, self.probe, self.folder, self.calls = cli, probe, folder, 0
+
+    def _ros2(self, *args: str) -> str:
+        self.calls += 1
+        log = self.folder / f"ros2.{self.calls}.log"
+        code = while_spinning(self.cli.start(*args, log=log), self.probe.spin_for, 60.0)
+        return f"status {code}: {log.read_text(errors='replace').strip()}"
+
+    def wait(self) -> None:
+        out = self._ros2("lifecycle", "nodes")
+        assert "/hardware_bridge" in out, out
+
+    def transition(self, transition_id: int) -> bool:
+        out = self._ros2("lifecycle", "set", "/hardware_bridge", self.LABELS[transition_id])
+        return out.startswith("status 0") and "Transitioning successful" in out
+
+    def request(self, transition_id: int) -> bool:
+        request = f"{{transition: {{id: {transition_id}}}}}"
+        out = self._ros2(
+            "service", "call", "/hardware_bridge/change_state", "lifecycle_msgs/srv/ChangeState", request
+        )
+        assert "success=" in out, out
+        return "success=True" in out
+
+
+def test_ros2_lifecycle_cycles_the_bridge_20_times_with_wrong_requests_and_0_V_outside_active(
+    cli: Ros2Cli, probe: Probe, tmp_path: Path
+) -> None:
+    cycles = 20
+    manager = CliManager(cli, probe, tmp_path)
+    report = run_cycles(
+        tmp_path, cycles, probe, manager, lambda folder: Ros2Processes(folder, cli), invalid_per_cycle=1
+    )
+    assert report.crashed is None, report.crashed
+    assert report.cycles == cycles and report.exit_status == 0, report
+    assert not report.failed_transitions, report.failed_transitions
+    assert not report.wrongly_accepted, report.wrongly_accepted
+    assert report.wrong_requests == cycles and report.refused_as_expected == cycles
+    assert report.wrong_requests >= sum(map(len, INVALID.values()))  # each kind at least once
+    assert report.voltages_seen > cycles * 40, report.voltages_seen
+    assert not report.nonzero_outside_active, report.nonzero_outside_active[:10]
+
+
+def test_ros2_lifecycle_set_names_the_transitions_a_state_has(cli: Ros2Cli, tmp_path: Path) -> None:
+    with Ros2Processes(tmp_path, cli) as procs:
+        procs.start_node("hardware_bridge", ["-p", "autostart:=false"])
+        nodes = cli.run("lifecycle", "nodes")
+        for _ in range(10):
+            if "/hardware_bridge" in nodes.stdout:
+                break
+            nodes = cli.run("lifecycle", "nodes")
+        out = cli.run("lifecycle", "set", "/hardware_bridge", "activate")
+        assert out.returncode == 1 and "Unknown transition requested" in out.stdout + out.stderr, out
+        assert "configure [1]" in out.stdout + out.stderr
+        assert cli.run("lifecycle", "get", "/hardware_bridge").stdout.startswith("unconfigured")
+        procs.check_alive()
+
+
+def test_ros2_param_set_of_a_gain_the_design_refuses_says_why_and_keeps_the_old_value(
+    cli: Ros2Cli, tmp_path: Path
+) -> None:
+    with Ros2Processes(tmp_path, cli) as procs:
+        procs.start_node("controller", ["--params-file", "config/ros/slfm.yaml"])
+        before = cli.run("param", "get", "/controller", "k_s")
+        for _ in range(10):
+            if before.returncode == 0:
+                break
+            before = cli.run("param", "get", "/controller", "k_s")
+        assert before.stdout.startswith("Double value is:"), before
+        out = cli.run("param", "set", "/controller", "c", "[-1.0, 1.0, 1.0]")
+        assert "Setting parameter failed: refused: surface.c" in out.stdout + out.stderr, out
+        out = cli.run("param", "set", "/controller", "k_s", "-5.0")
+        assert "Setting parameter failed" in out.stdout + out.stderr and "k_s" in out.stdout + out.stderr, out
+        assert cli.run("param", "get", "/controller", "k_s").stdout == before.stdout
+        procs.check_alive()
+    assert "parameter update refused: surface.c" in procs.log("controller")
+
+
+def test_ros2_security_generates_every_enclave_of_the_installed_policy(cli: Ros2Cli, tmp_path: Path) -> None:
+    prefix = cli.run("pkg", "prefix", "egeso_smc_ros").stdout.strip()
+    policy = Path(prefix) / "share" / "egeso_smc_ros" / "config" / "security" / "policy.xml"
+    assert policy.is_file(), policy
+    enclaves = [e.get("path") for e in ET.parse(policy).getroot().iter("enclave")]
+    assert len(enclaves) == 6 and all(enclaves), enclaves
+    keystore = tmp_path / "keystore"
+    out = cli.run("security", "create_keystore", str(keystore))
+    assert out.returncode == 0, out
+    out = cli.run("security", "generate_artifacts", "-k", str(keystore), "-p", str(policy))
+    assert out.returncode == 0, out
+    for enclave in enclaves:
+        folder = keystore / "enclaves" / enclave.strip("/")
+        files = {p.name for p in folder.iterdir()} if folder.is_dir() else set()
+        wanted = {"cert.pem", "key.pem", "permissions.p7s", "governance.p7s", "identity_ca.cert.pem"}
+        assert wanted <= files, (enclave, sorted(files), out.stdout[-2000:], out.stderr[-2000:])
