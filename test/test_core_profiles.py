@@ -147,3 +147,66 @@ def test_bad_profiles_name_the_field(spec: object, match: str) -> None:
     """Unknown types, unknown/missing/non-numeric fields, inconsistent series: one clear error."""
     with pytest.raises(ConfigurationError, match=match):
         profile_from_dict(spec, "disturbance")
+
+
+# ---------------------------------------------------------------- excitation: chirp, prbs
+@pytest.mark.parametrize("sweep", ["linear", "logarithmic"])
+def test_chirp_instantaneous_frequency_sweeps_between_its_ends(sweep: str) -> None:
+    """The zero crossings of the chirp give its instantaneous frequency (half a period between
+    crossings), independently of the phase formula: it must follow f0 -> f1 as the sweep says."""
+    f0, f1, T, start = 0.5, 8.0, 20.0, 1.0
+    spec = {"type": "chirp", "amplitude": 0.3, "start_frequency": f0, "end_frequency": f1}
+    spec |= {"duration": T, "sweep": sweep, "offset": 0.1, "start": start}
+    t = np.arange(0.0, start + T + 1.0, 1e-4)
+    r = _sample(spec, t)
+    assert r[t < start] == pytest.approx(0.1) and r[t >= start + T] == pytest.approx(0.1)
+    inside = (t >= start) & (t < start + T)
+    assert np.max(np.abs(r[inside] - 0.1)) == pytest.approx(0.3, rel=1e-3)
+    s = t[inside] - start
+    v = r[inside] - 0.1
+    crossings = s[1:][np.sign(v[1:]) != np.sign(v[:-1])]
+    mid = 0.5 * (crossings[1:] + crossings[:-1])
+    measured = 0.5 / np.diff(crossings)
+    expected = f0 + (f1 - f0) * mid / T if sweep == "linear" else f0 * (f1 / f0) ** (mid / T)
+    np.testing.assert_allclose(measured, expected, rtol=0.02)
+
+
+def test_chirp_refuses_a_logarithmic_sweep_through_zero_and_unknown_sweeps() -> None:
+    base = {"type": "chirp", "amplitude": 1.0, "start_frequency": 0.0, "end_frequency": 5.0, "duration": 1}
+    with pytest.raises(ConfigurationError, match="logarithmic sweep needs positive"):
+        profile_from_dict(base)
+    assert profile_from_dict({**base, "sweep": "linear"})(0.0) == 0.0
+    with pytest.raises(ConfigurationError, match="sweep: unknown 'cubic'"):
+        profile_from_dict({**base, "sweep": "cubic"})
+    with pytest.raises(ConfigurationError, match="duration: must be positive"):
+        profile_from_dict({**base, "sweep": "linear", "duration": 0})
+
+
+def test_prbs_is_a_maximum_length_sequence_held_bit_by_bit() -> None:
+    """One period of an n-bit m-sequence (2^n - 1 bits) has 2^(n-1) ones and a two-valued
+    periodic autocorrelation (N at lag 0, -1 elsewhere): checked on the signal sampled mid-bit."""
+    n, bit = 7, 0.05
+    length = 2**n - 1
+    spec = {"type": "prbs", "amplitude": 0.2, "bit_time": bit, "length": length, "seed": 3, "offset": 0.5}
+    f = profile_from_dict(spec)
+    levels = np.array([f((i + 0.5) * bit) for i in range(length)]) - 0.5
+    assert set(np.round(levels, 12)) == {-0.2, 0.2}
+    b = np.sign(levels)
+    assert np.count_nonzero(b > 0) == 2 ** (n - 1)
+    corr = [np.dot(b, np.roll(b, k)) for k in range(length)]
+    assert corr[0] == length and set(corr[1:]) == {-1}
+    # Held over each bit, switching exactly at whole bits; the offset before and after.
+    assert f(3 * bit) == f(3.999 * bit) == levels[3] + 0.5
+    assert f(-0.01) == f(length * bit) == 0.5
+    other = profile_from_dict({**spec, "seed": 4})
+    assert [other((i + 0.5) * bit) for i in range(length)] != list(levels + 0.5)
+
+
+def test_prbs_refuses_bad_lengths_and_bit_times() -> None:
+    spec = {"type": "prbs", "amplitude": 0.2, "bit_time": 0.05, "length": 100}
+    with pytest.raises(ConfigurationError, match="length: expected an integer >= 2"):
+        profile_from_dict({**spec, "length": 1.5})
+    with pytest.raises(ConfigurationError, match="bit_time: must be positive"):
+        profile_from_dict({**spec, "bit_time": 0})
+    with pytest.raises(ConfigurationError, match="unknown field"):
+        profile_from_dict({**spec, "frequency": 3})
