@@ -451,3 +451,49 @@ def test_the_scenario_names_its_file_and_the_field() -> None:
         ConfigurationError, match=r"^robust\.yaml: uncertainty: expected a mapping, got list$"
     ):
         parse_scenario(data, "robust.yaml")
+
+
+# ---------------------------------------------------------------- one fixed off-nominal plant
+def test_fixed_plant_is_eq_40_41_of_the_changed_constants() -> None:
+    """Km +15 % and Ks -10 % (a one-value grid and an absolute number) give the plant that
+    slfm_from_constants builds from those constants (independent route: the dataclass)."""
+    from dataclasses import replace
+
+    from egeso_smc_ros.core.uncertainty import fixed_plant
+
+    sheet = QuanserFlexLinkConstants()
+    nominal = slfm_from_constants(sheet)
+    spec = {"constants": {"Km": {"grid": {"pct": [15]}}, "Ks": 0.9 * sheet.Ks}}
+    got = fixed_plant(spec, nominal, 0.001)
+    want = slfm_from_constants(replace(sheet, Km=1.15 * sheet.Km, Ks=0.9 * sheet.Ks))
+    np.testing.assert_allclose(got.A, want.A, rtol=1e-12)
+    np.testing.assert_allclose(got.Bu, want.Bu, rtol=1e-12)
+    entry = fixed_plant({"matrices": {"A[2,1]": 900.0}}, nominal, 0.001)
+    assert entry.A[2, 1] == 900.0 and entry.A[3, 1] == nominal.A[3, 1]
+
+
+@pytest.mark.parametrize(
+    ("spec", "match"),
+    [
+        ({"constants": {"Km": {"uniform_pct": 10}}}, "one fixed plant expected"),
+        ({"constants": {"Km": {"grid": {"pct": [-5, 5]}}}}, "one fixed plant expected"),
+        ({"samples": 3}, "only constants and matrices"),
+        ([1, 2], "expected a mapping"),
+    ],
+)
+def test_fixed_plant_refuses_anything_but_one_plant(spec: object, match: str) -> None:
+    from egeso_smc_ros.core.uncertainty import fixed_plant
+
+    with pytest.raises(ConfigurationError, match=match):
+        fixed_plant(spec, slfm_from_constants(), 0.001)
+
+
+def test_perturbed_plant_reads_the_simulators_parameter_text() -> None:
+    from egeso_smc_ros.core.uncertainty import perturbed_plant
+
+    nominal = slfm_from_constants()
+    assert perturbed_plant(nominal, "  ", 0.001) is nominal
+    changed = perturbed_plant(nominal, "{constants: {Ks: {grid: {pct: [-10]}}}}", 0.001)
+    assert changed.A[2, 1] == pytest.approx(0.9 * nominal.A[2, 1], rel=1e-12)
+    with pytest.raises(ConfigurationError, match="parameter plant_perturbation: not valid YAML"):
+        perturbed_plant(nominal, "{constants: [", 0.001)

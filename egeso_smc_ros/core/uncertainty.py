@@ -90,6 +90,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import yaml
 
 from .errors import ConfigurationError, as_finite_float
 from .plant import LinearPlant, QuanserFlexLinkConstants, slfm_from_constants
@@ -407,7 +408,9 @@ class MemberArrays:
     disturbance_scale: np.ndarray
 
 
-def _matrix_entry(key: str, plant: LinearPlant, where: str) -> tuple[str, int, int, str]:
+def matrix_entry(key: str, plant: LinearPlant, where: str) -> tuple[str, int, int, str]:
+    """(matrix, row, column, canonical key) of an entry key such as ``A[2,1]`` or ``Bu[2]``
+    (0-based numpy indices), or ConfigurationError naming ``where``."""
     m = _MATRIX_KEY.match(key)
     if not m:
         raise ConfigurationError(
@@ -672,7 +675,7 @@ def parse_uncertainty(
         if not isinstance(matrices, Mapping) or not matrices:
             raise ConfigurationError(f"{here}: expected a non-empty mapping of 'A[i,j]': distribution")
         for key, dspec in matrices.items():
-            name, row, col, canonical = _matrix_entry(str(key), plant, here)
+            name, row, col, canonical = matrix_entry(str(key), plant, here)
             if canonical in matrix_keys:
                 raise ConfigurationError(f"{here}: {key!r} and {matrix_keys[canonical]!r} are the same entry")
             matrix_keys[canonical] = str(key)
@@ -716,3 +719,44 @@ def parse_uncertainty(
         nominal_constants=nominal_constants,
         spec=dict(spec),
     )
+
+
+def fixed_plant(
+    spec: object, plant: LinearPlant, step: float, where: str = "plant_perturbation"
+) -> LinearPlant:
+    """One off-nominal plant from a spec in the ``uncertainty:`` form with fixed values only:
+    ``constants`` and ``matrices`` given as numbers (absolute) or one-value grids
+    (``{grid: {pct: [15]}}``), e.g. a simulated unit whose constants differ from the data sheet.
+
+    Raises
+    ------
+    ConfigurationError
+        One line: anything :func:`parse_uncertainty` refuses, a random distribution, more than one
+        plant, or a field other than ``constants`` and ``matrices``.
+    """
+    if not isinstance(spec, Mapping):
+        raise ConfigurationError(f"{where}: expected a mapping of constants and/or matrices, got {spec!r}")
+    extra = [k for k in spec if k not in ("constants", "matrices")]
+    if extra:
+        raise ConfigurationError(f"{where}: only constants and matrices can be fixed here, not {extra}")
+    # samples: 1 so that a random distribution gets the message below, not "samples: missing".
+    uncertainty = parse_uncertainty({**spec, "samples": 1}, plant, step, where=where)
+    random = [d.field for d in uncertainty.distributions if d.random]
+    if random or uncertainty.n_members != 1:
+        what = ", ".join(random) if random else f"{uncertainty.n_members} grid points"
+        raise ConfigurationError(f"{where}: one fixed plant expected, got random or several values ({what})")
+    return uncertainty.plant(uncertainty.draw(0))
+
+
+def perturbed_plant(
+    nominal: LinearPlant, text: str, step: float, where: str = "parameter plant_perturbation"
+) -> LinearPlant:
+    """``nominal``, or the fixed off-nominal plant (:func:`fixed_plant`) that ``text`` gives as
+    YAML, e.g. ``{constants: {Km: 0.0088205, Ks: 1.4913}}``; an empty text keeps ``nominal``."""
+    if not text.strip():
+        return nominal
+    try:
+        spec = yaml.safe_load(text)
+    except yaml.YAMLError:
+        raise ConfigurationError(f"{where}: not valid YAML: {text!r}") from None
+    return fixed_plant(spec, nominal, step, where)

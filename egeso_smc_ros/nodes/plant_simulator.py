@@ -26,6 +26,7 @@ from ..core.plant import SLFM_JOINTS, SLFM_STATE_NAMES, default_output_joint
 from ..core.safety import SafetyLayer, SafetyLimits
 from ..core.sampled import LockstepInputs, PeriodClock, SampledPlant, period_ns, stamp_seconds
 from ..core.sensor import Sensor
+from ..core.uncertainty import perturbed_plant
 from .command_source import CommandGate
 from .diagnostics import (
     ERROR,
@@ -65,7 +66,15 @@ class PlantSimulator(Node):
         super().__init__(kwargs.pop("node_name", "plant_simulator"), **kwargs)
         self.scenario, _, self.timing, self.dt = declare_loop_parameters(self)
         self.realtime = declare_realtime_parameters(self, self.timing)  # applied by the runner
-        plant = self.scenario.plant
+        self.perturbation = declare_string(
+            self,
+            "plant_perturbation",
+            "",
+            "simulate this fixed off-nominal plant instead of the scenario's (YAML in the form of a "
+            "scenario's uncertainty: with fixed values, e.g. {constants: {Km: 0.0088, Ks: 1.49}}); "
+            "the observer and controller keep their design on the scenario's plant",
+        )
+        plant = perturbed_plant(self.scenario.plant, self.perturbation, self.scenario.step)
         self.saturation = self.scenario.saturation
         self.dt_ns = period_ns(self.dt)
         self.duration = declare_float(
@@ -446,6 +455,7 @@ class PlantSimulator(Node):
             level, message = ERROR, f"{alarm}; {message}"
         values = {
             "scenario": self.scenario.name,
+            "plant_perturbation": self.perturbation,
             "timing": self.timing,
             "rate_hz": self.stats.report()["rate_hz"],
             "steps": self.k,
