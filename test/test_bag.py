@@ -403,3 +403,13 @@ def test_topic_lookup_prefers_the_root_then_a_unique_namespaced_match() -> None:
     assert contents.messages("setpoint") == []
     two = BagContents(Path("bag"), topics={"/a/command": one(1), "/b/command": one(2)})
     assert two.messages("command") == []  # two loops in one bag: refuse to guess
+
+
+def test_topics_none_of_which_the_bag_holds_read_nothing(tmp_path: Path) -> None:
+    """rosbags' messages() reads every topic for an empty connection list: not read_bag."""
+    writer = BagWriter(tmp_path / "bag")
+    writer.add_topic("/measurement", JOINT_STATE, [rosbags_qos(True, True, 10)])
+    writer.write("/measurement", 1, joint_state(1, ["servo"], [0.5], [1.0]))
+    writer.close()
+    contents = read_bag(tmp_path / "bag", topics=("command",))
+    assert contents.topics == {} and contents.messages("command") == []

@@ -250,6 +250,8 @@ def _read_into(contents: BagContents, source: Path, wanted: set[str] | None) -> 
         for conn in connections:
             contents.types[conn.topic] = conn.msgtype
             contents.topics.setdefault(conn.topic, [])
+        if not connections:  # rosbags reads every topic for an empty list
+            return
         for conn, log_ns, raw in reader.messages(connections=connections):
             msg = reader.deserialize(raw, conn.msgtype)
             contents.topics[conn.topic].append(BagMessage(_stamp_ns(msg, log_ns), log_ns, msg))
