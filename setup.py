@@ -41,6 +41,7 @@ setup(
             "analyze = egeso_smc_ros.analyze:main",
             "compare = egeso_smc_ros.compare:main",
             "sweep = egeso_smc_ros.sweep:main",
+            "identify = egeso_smc_ros.identify:main",
         ],
     },
 )

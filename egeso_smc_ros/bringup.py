@@ -4,6 +4,7 @@ Usage::
 
     python -m egeso_smc_ros.bringup --scenario slfm --controller proposed \\
         [--mode lockstep|realtime] [--duration S] [--layout single|composed|separate] [--json FILE]
+        [--set PARAMETER=VALUE ...]
 
 Runs the loop (:func:`egeso_smc_ros.runs.closed_loop.run_closed_loop`) and prints the paper's
 indices and the loop figures (steps, missed periods, latency, CPU); with a bag (the default)
@@ -21,12 +22,35 @@ import time
 from pathlib import Path
 from typing import Any
 
+import yaml
+
 from .core.errors import ConfigurationError, DesignError
 from .core.sampled import LOCKSTEP, TIMING_MODES
 from .core.scenario import load_scenario
 from .runs.closed_loop import LAYOUTS, default_bag_name, run_closed_loop
 from .runs.discovery import keep_discovery_local
 from .runs.progress import Progress
+
+
+def loop_parameters(items: list[str]) -> dict[str, Any]:
+    """A ROS parameter of the loop nodes (repeat): a number or boolean as such, anything else as
+    the string given, e.g. setpoint_profile='{type: chirp, ...}'."""
+    params: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigurationError(f"--set {item!r}: expected PARAMETER=VALUE")
+        try:
+            value = yaml.safe_load(text)
+        except yaml.YAMLError:
+            value = text
+        if isinstance(value, str):  # YAML 1.1 reads 5e-4 as a string
+            try:
+                value = float(text)
+            except ValueError:
+                pass
+        params[key.strip()] = value if isinstance(value, (bool, int, float)) else text
+    return params
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -47,6 +71,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--layout", choices=LAYOUTS, default="single", help="process layout (default: single)"
     )
+    parser.add_argument(
+        "--set", action="append", default=[], metavar="PARAMETER=VALUE", help=loop_parameters.__doc__
+    )
     args = parser.parse_args(argv)
     os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
     print(f"{parser.prog}: {keep_discovery_local()}", file=sys.stderr)  # the nodes inherit it
@@ -54,6 +81,7 @@ def main(argv: list[str] | None = None) -> int:
     progress = None
     try:
         scenario = load_scenario(args.scenario)
+        overrides = loop_parameters(args.set)
         # On a terminal, and not with --json (scripted use): quiet otherwise.
         horizon = scenario.horizon if args.duration is None else args.duration
         label = f"{args.scenario}/{args.controller}"
@@ -67,6 +95,7 @@ def main(argv: list[str] | None = None) -> int:
             log_dir=args.logs,
             bag=bag,
             layout=args.layout,
+            loop_overrides=overrides,
             on_progress=progress.update,
         )
         wall = time.monotonic() - started

@@ -4,17 +4,21 @@ Usage::
 
     python -m egeso_smc_ros.reproduce {table1,table2,slfm} [--json FILE] [--plots DIR]
     python -m egeso_smc_ros.reproduce my_arm.yaml [--controllers KEYS] [--json FILE] [--plots DIR]
+        [--setpoint PROFILE] [--horizon S]
 
 Prints the paper's table layout (with its scale factors): our value, the paper's value and their
 ratio per cell. The paper's numbers (config/paper_tables.yaml) are only the comparison column.
 Any other target is a scenario (a name or a path to a YAML file, e.g. one of your own arm): its
 controllers' indices, without a paper column. ``--json`` writes our indices in plain units (no
-scale factors).
+scale factors). ``--setpoint`` (a YAML profile, as the reference generator's ``setpoint_profile``)
+and ``--horizon`` run the scenario with another set point and length, e.g. those of a recorded
+validation run.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -26,6 +30,7 @@ import yaml
 
 from .core.errors import ConfigurationError, DesignError
 from .core.metrics import INDEX_NAMES
+from .core.profiles import profile_from_dict
 from .core.scenario import Scenario, load_scenario
 from .core.simulation import SIMULATION_MODES, SimulationResult, simulate
 
@@ -170,6 +175,22 @@ def write_plots(
     return out
 
 
+def with_run(scenario: Scenario, setpoint: str | None, horizon: float | None) -> Scenario:
+    """``scenario`` with the set point and horizon given on the command line (None: its own)."""
+    if setpoint is not None:
+        try:
+            spec = yaml.safe_load(setpoint)
+        except yaml.YAMLError:
+            raise ConfigurationError(f"--setpoint: not valid YAML: {setpoint!r}") from None
+        profile_from_dict(spec, "--setpoint")
+        scenario = dataclasses.replace(scenario, setpoint_spec=spec)
+    if horizon is not None:
+        if not (math.isfinite(horizon) and horizon > 0):
+            raise ConfigurationError(f"--horizon: must be positive, got {horizon}")
+        scenario = dataclasses.replace(scenario, horizon=horizon)
+    return scenario
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="reproduce", description=__doc__.split("\n\n")[0])
     parser.add_argument(
@@ -181,6 +202,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--controllers", help=f"comma-separated controller keys (default: {','.join(PAPER_CONTROLLERS)})"
     )
+    parser.add_argument("--setpoint", help="run with this set-point profile (YAML) instead of the scenario's")
+    parser.add_argument("--horizon", type=float, help="run this long [s] instead of the scenario's horizon")
     args = parser.parse_args(argv)
     try:
         if args.target in TARGETS:
@@ -193,6 +216,7 @@ def main(argv: list[str] | None = None) -> int:
             paper = [k for k in PAPER_CONTROLLERS if k in scenario.controllers]
             default_keys = paper or list(scenario.controllers)
         keys = args.controllers.split(",") if args.controllers else default_keys
+        scenario = with_run(scenario, args.setpoint, args.horizon)
         results, notes = run_scenario(scenario, keys, args.mode)
     except (ConfigurationError, DesignError) as exc:
         print(f"reproduce: {exc}", file=sys.stderr)

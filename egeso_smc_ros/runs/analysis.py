@@ -96,7 +96,7 @@ def analyze_bag(path: Path | str, scenario: str | None = None) -> BagRun:
     if truth:
         run = _run_from_truth(contents, sc, timing, notes)
     else:
-        run = _run_from_measurement(contents, sc, notes)
+        run = run_from_measurement(contents, notes)
         notes.append("no ground_truth: y from measurement, alpha from joint_states")
     indices = run_indices(run, sc)
     series = _series(contents, run)
@@ -207,13 +207,14 @@ def _run_from_truth(contents: BagContents, sc: Scenario, timing: str, notes: lis
     return run
 
 
-def _run_from_measurement(contents: BagContents, sc: Scenario, notes: list[str]) -> LoopRun:
+def run_from_measurement(contents: BagContents, notes: list[str]) -> LoopRun:
     """A run from the sensor's view (a hardware bag): y measured, r held, u the voltage applied.
 
     The effort of measurement k + 1 is the voltage the motor held over [t_k, t_k+1) (the bridge's
     ``applied_voltage``), as ``ground_truth``'s u_prev in a simulated bag; the last sample keeps
     its command. Without finite efforts, u is the command held: then every publisher of
-    ``command`` in the bag counts, a refused one too."""
+    ``command`` in the bag counts, a refused one too. ``identify`` fits its model to this view
+    of a simulated bag too: what the sensors read, never the true state."""
     y_of = _first_values(contents, "measurement", "position")
     stamps = np.array(sorted(y_of), dtype=np.int64)
     r = hold_latest(_first_values(contents, "setpoint", "position"), stamps)
