@@ -86,9 +86,14 @@ def _short_loop(name: str, key: str) -> tuple[ClosedLoop, float, float]:
     return loop, SHORT_HORIZON[name], sc.step
 
 
+#: A signal no larger than this throughout is round-off (d-hat and its rate in a run without
+#: disturbance or model error, e.g. slfm_identification's, <= 2e-12): compared absolutely.
+ROUND_OFF = 1e-9
+
+
 def _scale(a: np.ndarray, axis: int | None = None) -> np.ndarray | float:
     s = np.max(np.abs(a), axis=axis)
-    return np.where(s > 0.0, s, 1.0) if axis is not None else (float(s) if s > 0.0 else 1.0)
+    return np.where(s > ROUND_OFF, s, 1.0) if axis is not None else (float(s) if s > ROUND_OFF else 1.0)
 
 
 def assert_same_run(a: SimulationResult, g: SimulationResult, rtol: float = RTOL) -> None:
