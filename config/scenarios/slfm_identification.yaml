@@ -12,10 +12,11 @@
 #
 # Excitation: a PRBS set point (an m-sequence of 600 bits of 50 ms, +-0.2 rad): flat to within
 # 3 dB up to ~9 Hz, which covers the zeros (3.3 Hz) and the flexible mode (4.6 Hz) of eq. 42.
-# Checked in the core (test/test_identification.py) on the data sheet's plant and on plants with
+# Checked in the core (test/test_core_identification.py) on the data sheet's plant and on plants with
 # Ks, Km each +-20 %: |u| <= 2 V (inside the SRV02's +-10 V: never saturated), |alpha| <= 0.1 rad
 # (the stated bound; the bridge's soft limit is 0.3 rad), |theta| <= 0.25 rad.
-# Validation run: the same loop with a chirp (-p setpoint_profile:="{type: chirp, ...}", README).
+# Validation run: the same loop tracking a chirp (bringup --set "setpoint_profile={type: chirp, ...}";
+# README, "Your SRV02").
 name: slfm_identification
 description: SLFM identification run, a low-gain GESOBC tracking a +-0.2 rad PRBS set point for 30 s
 plant:
