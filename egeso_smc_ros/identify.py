@@ -3,15 +3,19 @@
 Usage::
 
     python -m egeso_smc_ros.identify BAG [--model slfm|state_space] [--free 'A[2,1]' ...]
-        [--out my_arm.yaml] [--base SCENARIO] [--theta-only] [--holdout 0.3] [--json FILE]
+        [--out my_arm.yaml] [--base SCENARIO] [--theta-only] [--holdout 0.3] [--validate BAG ...]
+        [--json FILE]
 
 Fits the model to what the bag recorded (the voltage applied, theta, and alpha where measured;
 ``core/identification.py``): ``slfm`` the four entries of eq. 42 (a32, a33, a42, b3),
 ``state_space`` the entries of A and Bu given with ``--free`` (0-based, as ``A[2,1]``), the others
 kept from the base scenario's plant, which is also the starting point. Prints each estimate with
 its standard error and the NRMSE fit on the held-out end of the run, and writes the base scenario
-(default: the one the bag's run used) with the identified plant and the base's controllers.
-A bag that cannot identify the model gets one line saying what is missing, exit status 2.
+(default: the one the bag's run used) with the identified plant and the base's controllers,
+then those controllers' margins (``python -m egeso_smc_ros.margins``) where this install has
+``egeso_smc_ros.core.margins`` (optional: the robust-design issue's). ``--validate``: the NRMSE
+of other runs predicted from their voltage. A bag that cannot identify the model gets one line
+saying what is missing, exit status 2.
 """
 
 from __future__ import annotations
