@@ -43,6 +43,7 @@ setup(
             "sweep = egeso_smc_ros.sweep:main",
             "margins = egeso_smc_ros.margins:main",
             "robust_design = egeso_smc_ros.robust_design:main",
+            "identify = egeso_smc_ros.identify:main",
         ],
     },
 )
