@@ -192,8 +192,13 @@ class CliManager:
         return f"status {code}: {log.read_text(errors='replace').strip()}"
 
     def wait(self) -> None:
-        out = self._ros2("lifecycle", "nodes")
-        assert "/hardware_bridge" in out, out
+        """Until ``ros2 lifecycle nodes`` lists the bridge (its process is still starting)."""
+        for _ in range(10):
+            out = self._ros2("lifecycle", "nodes")
+            if "/hardware_bridge" in out:
+                return
+            self.probe.spin_for(1.0)
+        raise AssertionError(f"ros2 lifecycle nodes never listed /hardware_bridge: {out}")
 
     def transition(self, transition_id: int) -> bool:
         out = self._ros2("lifecycle", "set", "/hardware_bridge", self.LABELS[transition_id])
