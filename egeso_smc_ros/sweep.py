@@ -9,13 +9,17 @@ Usage::
         [--u-limit U] [--alpha-limit A]]
 
 SCENARIO is a scenario with an ``uncertainty:`` block (e.g. ``slfm_robustness``). The members
-are cut into chunks (``--chunk-size``, default 100) that run as tasks on a local Dask cluster of
-this machine's cores (``--workers N``, default: the number of cores), on an existing Dask
-scheduler (``--cluster tcp://host:port``; its workers need this package installed) or in this
-process (``--workers 0`` / ``--no-cluster``). The client writes each finished chunk to
-``OUT/chunks/`` as it completes, so memory stays O(chunk) and an interrupted sweep (Ctrl-C, a
-lost worker, ``--max-chunks``) resumes when the same command is run again. The same seed gives
-the same rows wherever the chunks ran.
+are cut into chunks (``--chunk-size``, default 100) that run in this process (the default, and
+``--workers 0`` / ``--no-cluster``), as tasks on a local Dask cluster of N worker processes
+(``--workers N``) or on an existing Dask scheduler (``--cluster tcp://host:port``; its workers
+need this package installed). In this process is the default because it is the fastest way
+measured on one machine: on 2 cores a local cluster of 2 workers took longer than one process
+(its workers' CPU per chunk is higher when both run, and starting and stopping the cluster
+costs about a second; ``bench/bench_sweep_default.py`` measures it side by side). The cluster
+is for ``--cluster`` and for machines with more cores (measure with that benchmark). The client
+writes each finished chunk to ``OUT/chunks/`` as it completes, so memory stays O(chunk) and an
+interrupted sweep (Ctrl-C, a lost worker, ``--max-chunks``) resumes when the same command is run
+again. The same seed gives the same rows wherever the chunks ran.
 
 Output (``--out``, default ``out/sweep/<scenario>_<hash of the arguments>``): ``runs.parquet``
 and ``runs.csv`` (one row per controller and member: the parameters drawn, IAE, ISE, ITAE,
@@ -67,12 +71,18 @@ TUNABLE = {
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
-def cores() -> int:
-    """The cores this process may run on."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
+def default_workers(args: argparse.Namespace) -> tuple[int, str]:
+    """How many local Dask workers (0: this process), and why, for the sweep's first line."""
+    if args.no_cluster or args.workers == 0:
+        return 0, "in this process (asked)"
+    if args.workers is not None:
+        return args.workers, f"on a local Dask cluster of {args.workers} workers (asked)"
+    if args.cluster:
+        return 0, f"on the Dask scheduler at {args.cluster} (asked)"
+    return 0, (
+        "in this process (the default: the fastest way measured on one machine; --workers N for a "
+        "local Dask cluster, --cluster ADDRESS for a scheduler)"
+    )
 
 
 # --- executors: yield ChunkResults as they complete -------------------------------------------
@@ -470,7 +480,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, help="seed of the draws (default: the scenario's)")
     parser.add_argument("--out", type=Path, help="output folder (default out/sweep/<scenario>_<hash>)")
     parser.add_argument(
-        "--workers", type=_positive_int, help="local Dask workers (default: cores; 0 = serial)"
+        "--workers", type=_positive_int, help="local Dask workers (default 0: in this process)"
     )
     parser.add_argument("--no-cluster", action="store_true", help="run the chunks in this process")
     parser.add_argument("--cluster", metavar="ADDRESS", help="an existing Dask scheduler, tcp://host:port")
@@ -526,7 +536,8 @@ def main(argv: list[str] | None = None) -> int:
         sw.check_draws(prepared)
         manifest = sw.manifest_of(job, prepared)
         out = args.out or default_out(manifest)
-        workers = 0 if args.no_cluster else (cores() if args.workers is None else args.workers)
+        workers, why = default_workers(args)
+        say(f"sweep: computing {why}")
         _require("pyarrow", "the rows are written as Parquet: pip install pyarrow")
         if workers or args.cluster:
             _require(

@@ -230,6 +230,25 @@ def test_a_member_that_diverges_is_a_row(tmp_path: Path, capsys: pytest.CaptureF
 # --- executors and resumption --------------------------------------------------------------------
 
 
+def test_the_default_runs_in_this_process_and_the_first_line_says_so(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """On one machine a local cluster was measured slower than this process (issue 22, and
+    bench/bench_sweep_default.py): the default starts none, and says which way it chose."""
+
+    def no_cluster(*_args: object, **_kwargs: object) -> None:
+        raise AssertionError("the default started a Dask cluster")
+
+    monkeypatch.setattr(sweep, "DaskExecutor", no_cluster)
+    args = ["slfm_robustness", "--controllers", "gesobc", "--samples", "4", "--horizon", "0.2"]
+    code, text, err = _run(capsys, *args, "--out", str(tmp_path / "default"))
+    assert code == 0, err
+    first = text.splitlines()[0]
+    assert first.startswith("sweep: computing in this process (the default: the fastest way measured"), first
+    assert "--workers N" in first and "--cluster ADDRESS" in first
+    assert "computing 1 in this process" in text
+
+
 @pytest.mark.timeout(180)
 def test_a_local_cluster_of_two_workers_gives_the_serial_rows(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
