@@ -15,6 +15,7 @@ Timing:
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -217,7 +218,8 @@ class PlantSimulator(Node):
         self.faults: list[str] = []
         self.run_start = self.run_end = float("nan")  # perf_counter at the first and last sample
         self.stats = SampleStats()  # one entry per step: rate and RK4 time
-        self.stop_requested = False  # read by the process runner
+        # The process runner replaces it: ends the process's spin (exit_when_finished).
+        self.request_process_stop: Callable[[], None] = lambda: None
         steady = steady_clock()
         create_report_timer(self, self.publish_diagnostics)
         if self.timing == LOCKSTEP:
@@ -381,7 +383,8 @@ class PlantSimulator(Node):
         self.run_end = time.perf_counter()
         self.get_logger().info(f"run complete: {self.k} steps")
         self.publish_diagnostics()
-        self.stop_requested = self.exit_when_finished
+        if self.exit_when_finished:
+            self.request_process_stop()
 
     # ------------------------------------------------------------ real time
     def realtime_tick(self) -> None:

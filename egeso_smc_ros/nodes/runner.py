@@ -38,6 +38,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 
 from ..core.errors import ConfigurationError, DesignError
 from ..runs.discovery import keep_discovery_local
@@ -51,7 +52,7 @@ from .scheduling import (
     thread_name,
 )
 
-#: Longest wait of one ``spin_once``: bounds how long a stop request can go unnoticed.
+#: Longest time the spin loop stays in C++: bounds how long a signal can go unnoticed.
 WAKE_PERIOD = 0.1
 #: Seconds a process may spend stopping after a signal (plus what its nodes' ``finish`` takes).
 TEARDOWN_BUDGET = 1.5
@@ -78,12 +79,16 @@ def loop_executor(context: Any = None) -> Executor:
             sys.stderr = saved
 
 
-def spin_until(executor: Executor, context: Any, stop: Callable[[], bool], wake: float = WAKE_PERIOD) -> None:
-    """``spin_once`` until ``stop()`` or the context shuts down. A callback's exception comes out
-    of here (the EventsExecutor re-raises it); one raised while the context shuts down is moot."""
-    while context.ok() and not stop():
+def spin_until(executor: Executor, context: Any, stopped: Future, wake: float = WAKE_PERIOD) -> None:
+    """Spin until ``stopped`` is done or the context shuts down. The executor's own loop (C++)
+    waits for the future, so no Python runs between two events (a loop of ``spin_once`` polling
+    a flag cost about 5 us an event, a fifth of a recorded lockstep sample); it returns every
+    ``wake`` s, because a signal's Python handler (which completes ``stopped``) runs only when
+    this thread is back in Python. A callback's exception comes out of here (the EventsExecutor
+    re-raises it); one raised while the context shuts down is moot."""
+    while context.ok() and not stopped.done():
         try:
-            executor.spin_once(timeout_sec=wake)
+            executor.spin_until_future_complete(stopped, timeout_sec=wake)
         except ExternalShutdownException:
             return
         except Exception:
@@ -118,6 +123,7 @@ class StopRequest:
 
     def __init__(self, budget: float) -> None:
         self.signum: int | None = None
+        self.stopped = Future()  # done at the first signal or request: the spin loop waits for it
         self.exit_code = 0
         self.budget = budget
         self._read, write = socket.socketpair()
@@ -136,6 +142,7 @@ class StopRequest:
             _exit(self.exit_code)
         self.signum = signum
         arm_exit_timer(self.budget + HARD_EXIT_GRACE, self.exit_code)
+        self._wake_spin()
 
     def request(self) -> None:
         """Stop from inside (e.g. a finished run): as a signal would, with the same budget."""
@@ -146,6 +153,11 @@ class StopRequest:
                 self._write.send(b"\0")
             except OSError:
                 pass
+        self._wake_spin()
+
+    def _wake_spin(self) -> None:
+        if not self.stopped.done():
+            self.stopped.set_result(True)
 
     def _guard(self) -> None:
         self._read.recv(1)  # blocks until the first signal (or request)
@@ -163,7 +175,7 @@ def run_nodes(
     doc: str = "",
 ) -> int:
     """Create the nodes of ``factories`` in one process, spin them on one executor until a
-    signal (or a node's ``stop_requested``), stop them cleanly and exit.
+    signal (or a node's ``request_process_stop()``), stop them cleanly and exit.
 
     Every node gets the process's ROS arguments (``--ros-args``: parameter files, ``-p``,
     remaps); node-specific ones take the rcl form ``NODE:name:=value`` / ``-r NODE:__ns:=/ns``,
@@ -238,10 +250,10 @@ def _spin(executor: Executor, context: Any, nodes: list[Node], stop: StopRequest
         executor.spin_once(timeout_sec=0.0)  # the EventsExecutor starts its timer thread here
         _schedule_timer_threads(nodes[0], settings.priority, process_threads() - before)
 
-    def stopping() -> bool:
-        return stop() or any(getattr(n, "stop_requested", False) for n in nodes)
-
-    spin_until(executor, context, stopping)
+    for node in nodes:
+        if hasattr(node, "request_process_stop"):
+            node.request_process_stop = stop.request  # e.g. the simulator, when its run is complete
+    spin_until(executor, context, stop.stopped)
     stop.request()  # the budget runs from here on
     if context.ok() and draining:
         for node in nodes:
