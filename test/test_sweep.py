@@ -145,7 +145,9 @@ def test_rows_equal_the_single_runs_of_their_members(
         "--chunk-size", "4", "--no-cluster", "--out", str(out), "--plots",
     )  # fmt: skip
     assert code == 0, err
-    assert text.splitlines()[0] == load_scenario(path).uncertainty.with_overrides(samples=6).describe()  # type: ignore[union-attr]
+    # First the executor chosen (and why), then what robustness means here.
+    described = load_scenario(path).uncertainty.with_overrides(samples=6).describe()  # type: ignore[union-attr]
+    assert text.splitlines()[:2] == ["sweep: computing in this process (asked)", described]
     rows = _rows(out)
     assert len(rows["member"]) == 12
     assert list(rows["controller"]) == ["proposed"] * 6 + ["gesobc"] * 6
