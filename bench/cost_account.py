@@ -1,0 +1,164 @@
+"""The cost account of a recorded lockstep sample: where each microsecond goes, layout by layout.
+
+    python bench/cost_account.py [--duration 10] [--layouts single,composed,separate] [--rate 1000]
+
+Each layout runs the bringup (SLFM, proposed, lockstep, with the recorder) under py-spy
+(``pip install py-spy``; a sampling profiler that reads the processes from outside, so it sees
+Python time that holds the GIL and time in C++ alike), every loop process sampled ``--rate``
+times a second. Each sample of a process's spinning thread is counted under the concern of the
+innermost frame of the stack that :data:`CONCERNS` recognises; a stack that ends in our spin
+loop's call into the executor is time in the executor's C++ (taking messages, dispatching, DDS,
+waiting for the next event). Samples over the loop's samples give microseconds a loop sample,
+summed over the layout's processes; the run's own wall time a sample is printed beside it, with
+the floor measured in the same run (an in-process JointState round trip on the EventsExecutor,
+as bench_ros_loop.py measures it) and the core alone (the sampled-data loop of the core).
+
+py-spy's non-blocking mode does not stop the processes; the shares are statistical (a share of
+1 % at 10 s and 1 kHz is about 100 samples).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from collections import Counter
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from bench_ros_loop import ping_pong
+
+from egeso_smc_ros.core.scenario import load_scenario
+from egeso_smc_ros.core.simulation import simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+#: (concern, fragments of a frame's "function (path:line)"), tried in order on each frame from
+#: the innermost outwards; the first match decides.
+CONCERNS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    (
+        "recording (bag writer)",
+        ("runs/bag.py", "rosbags/", "typesys/", "rosbag2/", "nodes/recorder.py", "mcap"),
+    ),
+    ("safety layer", ("core/safety.py",)),
+    ("core (observer, law, plant step)", ("egeso_smc_ros/core/",)),
+    ("command-source check", ("nodes/command_source.py",)),
+    ("bookkeeping (diagnostics, statistics)", ("nodes/diagnostics.py",)),
+    ("message codec (CDR)", ("nodes/messages.py",)),
+    ("publish (rclpy, sending)", ("rclpy/publisher.py",)),
+    ("spin loop (ours)", ("nodes/runner.py",)),
+    ("node callbacks (own lines)", ("egeso_smc_ros/nodes/",)),
+)
+EXECUTOR = "executor C++ (take, dispatch, DDS, wait)"
+RCLPY = "rclpy Python (executor side)"
+
+
+def concern_of(frames: list[str]) -> str:
+    """The concern of one stack (frames outermost first)."""
+    for k in range(len(frames) - 1, -1, -1):
+        frame = frames[k]
+        for name, fragments in CONCERNS:
+            if any(f in frame for f in fragments):
+                if name == "spin loop (ours)" and frame.startswith("spin_until "):
+                    return EXECUTOR if k == len(frames) - 1 else RCLPY
+                return name
+    return "other Python"
+
+
+def account(raw: Path) -> dict[str, Counter[str]]:
+    """Samples by concern, per loop process, of the spinning thread (stacks through our spin)."""
+    found: dict[str, Counter[str]] = {}
+    for line in raw.read_text().splitlines():
+        stack, _, count = line.rpartition(" ")
+        frames = stack.split(";")
+        processes = [f for f in frames if f.startswith("process ")]
+        if not processes or "egeso_smc_ros.bringup" in processes[-1]:
+            continue  # the bringup's own monitor process
+        if not any(f.startswith("spin_until (egeso_smc_ros/nodes/runner.py") for f in frames):
+            continue  # start-up, teardown, or another thread
+        command = processes[-1].split('"')[1].split(" --ros-args")[0]
+        process = command.split("egeso_smc_ros.nodes.")[-1]
+        frames = frames[frames.index(processes[-1]) + 1 :]
+        found.setdefault(process, Counter())[concern_of(frames)] += int(count)
+    return found
+
+
+def run_layout(
+    layout: str, duration: float, rate: int, folder: Path
+) -> tuple[dict[str, Counter[str]], float]:
+    """py-spy over one bringup; (samples by process and concern, wall seconds of the run)."""
+    raw, report = folder / f"{layout}.txt", folder / f"{layout}.json"
+    command = ["py-spy", "record", "--nonblocking", "--idle", "--subprocesses", "-r", str(rate), "-f", "raw"]
+    command += ["-o", str(raw), "--", sys.executable, "-m", "egeso_smc_ros.bringup", "--scenario", "slfm"]
+    command += ["--controller", "proposed", "--mode", "lockstep", "--duration", str(duration)]
+    command += ["--layout", layout, "--bag-dir", str(folder / "bags"), "--json", str(report)]
+    done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    if done.returncode != 0 or not raw.is_file():
+        raise SystemExit(f"{layout}: {' '.join(command)} failed:\n{done.stdout[-2000:]}{done.stderr[-2000:]}")
+    import json
+
+    loop = json.loads(report.read_text()).get("loop", {})
+    wall = float(loop.get("run_wall_s", "nan"))
+    return account(raw), wall
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=10.0)
+    parser.add_argument("--layouts", default="single,composed,separate")
+    parser.add_argument("--rate", type=int, default=1000)
+    args = parser.parse_args()
+    if shutil.which("py-spy") is None:
+        print("cost_account: needs py-spy on PATH (pip install py-spy)", file=sys.stderr)
+        return 2
+    import domain_coordinator
+
+    scenario = load_scenario("slfm")
+    n = round(args.duration / scenario.step) + 1
+    with domain_coordinator.domain_id() as domain, tempfile.TemporaryDirectory() as tmp:
+        os.environ["ROS_DOMAIN_ID"] = str(domain)
+        os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        floor = ping_pong("events", raw=False) * 1e6
+        t0 = time.perf_counter()
+        simulate(scenario.build_loop("proposed"), args.duration, scenario.step, mode="sampled")
+        core = (time.perf_counter() - t0) / n * 1e6
+        rows = {
+            layout: run_layout(layout, args.duration, args.rate, Path(tmp))
+            for layout in args.layouts.split(",")
+        }
+    per_sample = 1e6 / args.rate / n  # us of thread time one profiler sample stands for, per loop sample
+    print(f"recorded lockstep SLFM, proposed, {args.duration:g} s ({n} samples), py-spy at {args.rate} Hz")
+    print(
+        f"floor: JointState round trip in one process {floor:.1f} us; the core alone {core:.1f} us a sample\n"
+    )
+    concerns = [c for c, _ in CONCERNS] + [EXECUTOR, RCLPY, "other Python"]
+    head = "".join(f"{layout:>12s}" for layout in rows)
+    print(f"{'us a sample (all processes)':44s}{head}")
+    totals = {
+        layout: sum(sum(c.values()) for c in found.values()) * per_sample
+        for layout, (found, _) in rows.items()
+    }
+    for concern in concerns:
+        cells = []
+        for found, _ in rows.values():
+            cells.append(sum(c.get(concern, 0) for c in found.values()) * per_sample)
+        if any(v >= 0.5 for v in cells):
+            print(f"  {concern:42s}" + "".join(f"{v:12.1f}" for v in cells))
+    print(f"  {'sum: spinning threads':42s}" + "".join(f"{totals[layout]:12.1f}" for layout in rows))
+    walls = [wall / n * 1e6 for _, wall in rows.values()]
+    print(f"  {'wall time of the run a sample':42s}" + "".join(f"{w:12.1f}" for w in walls))
+    print(f"  {'  x the floor':42s}" + "".join(f"{w / floor:12.2f}" for w in walls))
+    for layout, (found, _) in rows.items():
+        print(
+            f"\n{layout}: processes "
+            + ", ".join(f"{p} ({sum(c.values()) * per_sample:.0f} us)" for p, c in found.items())
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
