@@ -71,7 +71,7 @@ from .sampled import NANOSECONDS, period_ns, sample_time
 from .surface import SlidingSurface
 
 if TYPE_CHECKING:
-    from .simulation import ClosedLoop
+    from .closed_loop import ClosedLoop
 
 #: Steps between two divergence checks (one vectorised check over the block's samples).
 DIVERGENCE_CHECK_BLOCK = 512

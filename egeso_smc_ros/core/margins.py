@@ -335,8 +335,8 @@ def design_margins(
     ConfigurationError, DesignError
         An unknown key or an impossible design, one line naming it.
     """
+    from .closed_loop import ClosedLoop
     from .scenario import build_controller
-    from .simulation import ClosedLoop
 
     mode = loop or scenario.mode
     if mode not in ("continuous", "sampled"):

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from .closed_loop import ClosedLoop
 from .compensator import synthesize_compensator
 from .controllers import EGESOBC, EGESOSMC, GESOBC, LESOSMC, Controller, equivalent_state_feedback
 from .errors import ConfigurationError, DesignError, as_finite_float, as_matrix
@@ -27,7 +28,7 @@ from .observer import ExtendedStateObserver
 from .placement import state_feedback_gain
 from .plant import InternalDisturbance, LinearPlant, Saturation, preset
 from .profiles import profile_from_dict
-from .simulation import SIMULATION_MODES, ClosedLoop
+from .simulation import SIMULATION_MODES
 from .surface import SlidingSurface, explicit_surface, output_surface
 from .uncertainty import Uncertainty, parse_uncertainty
 from .zeros import disturbance_order

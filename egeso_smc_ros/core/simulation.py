@@ -14,16 +14,14 @@ A trajectory that leaves the finite range stops the run; the result records when
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from .affine_rk4 import affine_engine_problem, simulate_affine
-from .controllers import Controller, ControlOutput
+from .closed_loop import ClosedLoop
+from .controllers import ControlOutput
 from .errors import ConfigurationError
-from .observer import Estimate, ExtendedStateObserver
-from .plant import LinearPlant
-from .profiles import Constant, Profile
+from .observer import Estimate
 from .result import SimulationResult
 from .sampled import SampledController, SampledObserver, SampledPlant, sample_time
 from .sensor import Sensor
@@ -34,39 +32,6 @@ SIMULATION_MODES = ("continuous", "sampled")
 SIMULATION_ENGINES = ("auto", "affine", "generic")
 #: Any state beyond this magnitude counts as divergence (well before float overflow).
 DIVERGENCE_BOUND = 1e12
-
-
-@dataclass
-class ClosedLoop:
-    """Everything one run needs.
-
-    Parameters
-    ----------
-    plant, observer, controller
-        The true plant, the extended state observer and the controller reading it.
-    setpoint, disturbance
-        r(t) and the external disturbance w(t).
-    x0
-        Plant initial state.
-    x_hat0
-        Observer start: ``None``/``"zero"``, ``"output"`` (C x-hat(0) = y(0)) or a vector
-        (disturbance states start at zero).
-    """
-
-    plant: LinearPlant
-    observer: ExtendedStateObserver
-    controller: Controller
-    setpoint: Profile = field(default_factory=Constant)
-    disturbance: Profile = field(default_factory=Constant)
-    x0: np.ndarray | None = None
-    x_hat0: np.ndarray | str | None = None
-
-    def initial_states(self) -> tuple[np.ndarray, np.ndarray]:
-        n = self.plant.n
-        x0 = np.zeros(n) if self.x0 is None else np.asarray(self.x0, dtype=float).reshape(n)
-        if not np.all(np.isfinite(x0)):
-            raise ConfigurationError("initial_state: contains non-finite entries")
-        return x0, self.observer.initial_state(self.x_hat0, self.plant.output(x0))
 
 
 class _Recorder:

@@ -25,12 +25,12 @@ from typing import Any
 import numpy as np
 
 from ..core.batch import plant_batch, simulate_batch
+from ..core.closed_loop import ClosedLoop
 from ..core.errors import ConfigurationError, DesignError
 from ..core.linear_loop import linear_loop
 from ..core.plant import LinearPlant
 from ..core.robust_design import RobustParameters, census_score, pole_set, robust_spec
 from ..core.scenario import Scenario, build_controller
-from ..core.simulation import ClosedLoop
 
 
 @dataclass(frozen=True)

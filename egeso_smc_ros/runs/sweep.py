@@ -68,10 +68,10 @@ import numpy as np
 import yaml
 
 from ..core.batch import BATCH_INDEX_NAMES, plant_batch, simulate_batch
+from ..core.closed_loop import ClosedLoop
 from ..core.errors import ConfigurationError
 from ..core.linear_loop import census, linear_loop
 from ..core.scenario import Scenario, find_scenario, parse_scenario
-from ..core.simulation import ClosedLoop
 from ..core.uncertainty import Uncertainty
 from .progress import StatusLine
 
