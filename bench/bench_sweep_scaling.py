@@ -4,9 +4,10 @@ What is measured
 ----------------
 - **scaling**: the same sweep (slfm_robustness, its four controllers, ``--samples`` members,
   the full 14 s horizon, chunks of 100) on a local cluster of 1 worker and of 2 workers, side
-  by side in one run, repetitions interleaved. The time is that of :func:`egeso_smc_ros.sweep.run`
-  (submit, compute, write every chunk to disk) on a started and warmed cluster (each worker has
-  parsed the scenario); the cluster's start-up is shown apart. Speed-up = T(1) / T(2), target
+  by side in one run, repetitions interleaved. The time is that of
+  :func:`egeso_smc_ros.runs.sweep_executor.run` (submit, compute, write every chunk to disk) on a
+  started and warmed cluster (each worker has parsed the scenario); the cluster's start-up is
+  shown apart. Speed-up = T(1) / T(2), target
   >= 1.8.
 - **overhead per chunk of 100 trajectories**: on the 1-worker run, the share of the wall time
   not spent in ``simulate_batch``: the draws and perturbed plants, the task's round trip
@@ -45,8 +46,8 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import psutil  # noqa: E402  (comes with dask distributed)
 
-from egeso_smc_ros import sweep  # noqa: E402
 from egeso_smc_ros.runs import sweep as sw  # noqa: E402
+from egeso_smc_ros.runs import sweep_executor  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 CONTROLLERS = ("gesobc", "egesobc", "lesosmc", "proposed")
@@ -56,13 +57,13 @@ def timed_run(job: sw.SweepJob, folder: Path, workers: int) -> dict:
     """One sweep on a started, warmed cluster of ``workers`` (0: in this process)."""
     shutil.rmtree(folder, ignore_errors=True)
     t0 = time.perf_counter()
-    executor = sweep.DaskExecutor(workers) if workers else None
+    executor = sweep_executor.DaskExecutor(workers) if workers else None
     startup = time.perf_counter() - t0
     try:
         if executor is not None:  # warm: every worker parses the scenario and designs once
             warm = [sw.Chunk(k, 0, 1) for k in CONTROLLERS] * workers
             list(executor.results(job, warm))
-        stats = sweep.run(job, CONTROLLERS, folder, executor=executor, progress=False)
+        stats = sweep_executor.run(job, CONTROLLERS, folder, executor=executor, progress=False)
     finally:
         if executor is not None:
             executor.close()

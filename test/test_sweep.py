@@ -37,6 +37,7 @@ from egeso_smc_ros.core.plant import preset
 from egeso_smc_ros.core.scenario import find_scenario, load_scenario
 from egeso_smc_ros.core.simulation import ClosedLoop, simulate
 from egeso_smc_ros.runs import sweep as sw
+from egeso_smc_ros.runs.sweep_executor import default_out
 
 pq = pytest.importorskip("pyarrow.parquet")
 
@@ -287,8 +288,8 @@ def test_a_rerun_computes_only_the_missing_chunks(tmp_path: Path, capsys: pytest
 def test_the_default_folder_depends_on_the_arguments() -> None:
     job = sw.job_from_scenario("slfm_robustness", samples=10)
     m = sw.manifest_of(job, sw.prepare(job))
-    assert sweep.default_out(m) == sweep.default_out(dict(m))
-    assert sweep.default_out(m) != sweep.default_out({**m, "seed": 1})
+    assert default_out(m) == default_out(dict(m))
+    assert default_out(m) != default_out({**m, "seed": 1})
 
 
 # --- bad input ---------------------------------------------------------------------------------------
