@@ -24,10 +24,41 @@ from typing import Any
 from .core.errors import ConfigurationError, DesignError
 from .core.margins import margin_warnings
 from .core.sampled import LOCKSTEP, TIMING_MODES
-from .core.scenario import load_scenario
+from .core.scenario import Scenario, load_scenario
 from .runs.closed_loop import LAYOUTS, default_bag_name, run_closed_loop
 from .runs.discovery import keep_discovery_local
 from .runs.progress import Progress
+
+
+def _print_figures(
+    scenario: Scenario,
+    args: argparse.Namespace,
+    result: Any,
+    indices: dict[str, float],
+    loop: dict[str, float],
+) -> None:
+    """The run's indices and loop figures (steps, missed periods, latency, CPU)."""
+    print(
+        f"{scenario.name} / {scenario.label(args.controller)} over ROS ({args.mode}, {args.layout}), "
+        f"{result.t[-1]:.3f} s, {len(result.t)} samples"
+    )
+    for key in ("IAE", "ISE", "ITAE", "ITSE", "control_ITAE"):
+        print(f"  {key:<13} {indices[key]:.6g}")
+    print(f"  overshoot     {indices['overshoot_percent']:.3f} %")
+    print(f"  settling time {indices['settling_time_s']:.3f} s (2 %)")
+    if "peak_abs_x2" in indices:
+        print(
+            f"  peak |x2|     {indices['peak_abs_x2']:.5g}"
+            + (" rad (alpha)" if scenario.name == "slfm" else "")
+        )
+    print(
+        f"loop: {loop['steps']:.0f} steps, {loop['missed']:.0f} missed periods, latency p50 "
+        f"{loop['latency_p50_s'] * 1e3:.3f} ms, p99 {loop['latency_p99_s'] * 1e3:.3f} ms; "
+        f"{loop['steps_per_s']:.0f} steps/s while running"
+    )
+    cpu = {k.removeprefix("cpu_percent_"): v for k, v in loop.items() if k.startswith("cpu_percent_")}
+    if cpu:
+        print("cpu: " + ", ".join(f"{name} {value:.0f} %" for name, value in cpu.items()))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -82,27 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     progress.close()
     indices = result.indices(scenario.transient_end)
     loop = {**result.loop, "wall_time_s": wall}
-    print(
-        f"{scenario.name} / {scenario.label(args.controller)} over ROS ({args.mode}, {args.layout}), "
-        f"{result.t[-1]:.3f} s, {len(result.t)} samples"
-    )
-    for key in ("IAE", "ISE", "ITAE", "ITSE", "control_ITAE"):
-        print(f"  {key:<13} {indices[key]:.6g}")
-    print(f"  overshoot     {indices['overshoot_percent']:.3f} %")
-    print(f"  settling time {indices['settling_time_s']:.3f} s (2 %)")
-    if "peak_abs_x2" in indices:
-        print(
-            f"  peak |x2|     {indices['peak_abs_x2']:.5g}"
-            + (" rad (alpha)" if scenario.name == "slfm" else "")
-        )
-    print(
-        f"loop: {loop['steps']:.0f} steps, {loop['missed']:.0f} missed periods, latency p50 "
-        f"{loop['latency_p50_s'] * 1e3:.3f} ms, p99 {loop['latency_p99_s'] * 1e3:.3f} ms; "
-        f"{loop['steps_per_s']:.0f} steps/s while running"
-    )
-    cpu = {k.removeprefix("cpu_percent_"): v for k, v in loop.items() if k.startswith("cpu_percent_")}
-    if cpu:
-        print("cpu: " + ", ".join(f"{name} {value:.0f} %" for name, value in cpu.items()))
+    _print_figures(scenario, args, result, indices, loop)
     unclean = [n for n, c in result.exit_codes.items() if c not in (0, -signal.SIGINT)]
     if unclean:
         print(f"bringup: nodes that did not stop cleanly: {unclean} ({result.exit_codes})", file=sys.stderr)

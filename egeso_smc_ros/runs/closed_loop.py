@@ -22,7 +22,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
@@ -213,16 +213,7 @@ def run_closed_loop(
     import rclpy
 
     scenario = load_scenario(scenario_name)
-    scenario.controller_spec(controller)
-    if timing not in TIMING_MODES:
-        raise ConfigurationError(f"mode: unknown {timing!r} (known: {', '.join(TIMING_MODES)})")
-    groups = process_groups(layout, bag is not None)
-    duration = scenario.horizon if duration is None else float(duration)
-    if not duration > 0:
-        raise ConfigurationError(f"duration: must be positive, got {duration}")
-    timeout = timeout if timeout is not None else 120.0 + 20.0 * duration
-    if bag is not None and bag.exists():
-        raise ConfigurationError(f"bag {bag} exists already; not overwriting")
+    groups, duration, timeout = _checked_run(scenario, controller, timing, layout, duration, timeout, bag)
     record = LoopRecord()
     with tempfile.TemporaryDirectory(prefix="egeso_bringup_") as tmp:
         folder = Path(tmp)
@@ -241,12 +232,7 @@ def run_closed_loop(
         procs: dict[str, subprocess.Popen[bytes]] = {}
         try:
             monitor = _monitor(record, timing, context, samples=watch, on_progress=on_progress)
-            for group in groups:
-                name = "+".join(group)
-                with open(logs / f"{name}.log", "wb") as log:
-                    procs[name] = subprocess.Popen(
-                        node_command(group, [*files, str(overlay)]), stdout=log, stderr=subprocess.STDOUT
-                    )
+            _start_processes(procs, groups, [*files, str(overlay)], logs)
             executor = loop_executor(context)
             executor.add_node(monitor.node)
             deadline = time.monotonic() + timeout
@@ -262,15 +248,54 @@ def run_closed_loop(
                 monitor.node.destroy_node()
             rclpy.try_shutdown(context=context)
     if bag is not None:
-        from .analysis import record_from_bag
-
-        recorded = record_from_bag(bag, scenario)
-        recorded.plant_status = record.plant_status or recorded.plant_status
-        recorded.run_wall, recorded.cpu_percent = record.run_wall, record.cpu_percent
-        record = recorded
+        record = _read_back(bag, scenario, record)
     if bag is None and not watch:
         return figures_only(record, exit_codes)
     return assemble(record, scenario, exit_codes, timing)
+
+
+def _checked_run(
+    scenario: Scenario,
+    controller: str,
+    timing: str,
+    layout: str,
+    duration: float | None,
+    timeout: float | None,
+    bag: Path | None,
+) -> tuple[list[tuple[str, ...]], float, float]:
+    """The arguments of :func:`run_closed_loop`, checked before anything starts: the process
+    groups of ``layout``, the duration (default: the scenario's horizon) and the timeout."""
+    scenario.controller_spec(controller)
+    if timing not in TIMING_MODES:
+        raise ConfigurationError(f"mode: unknown {timing!r} (known: {', '.join(TIMING_MODES)})")
+    groups = process_groups(layout, bag is not None)
+    duration = scenario.horizon if duration is None else float(duration)
+    if not duration > 0:
+        raise ConfigurationError(f"duration: must be positive, got {duration}")
+    timeout = timeout if timeout is not None else 120.0 + 20.0 * duration
+    if bag is not None and bag.exists():
+        raise ConfigurationError(f"bag {bag} exists already; not overwriting")
+    return groups, duration, timeout
+
+
+def _start_processes(
+    procs: dict[str, subprocess.Popen[bytes]], groups: Sequence[tuple[str, ...]], files: list[str], logs: Path
+) -> None:
+    """One process per group, its output into ``logs/<group>.log``; added to ``procs`` as started."""
+    for group in groups:
+        name = "+".join(group)
+        with open(logs / f"{name}.log", "wb") as log:
+            procs[name] = subprocess.Popen(node_command(group, files), stdout=log, stderr=subprocess.STDOUT)
+
+
+def _read_back(bag: Path, scenario: Scenario, record: LoopRecord) -> LoopRecord:
+    """The run as recorded in ``bag``, with the figures only the monitor saw (status, CPU)."""
+    from .analysis import record_from_bag
+
+    recorded = record_from_bag(bag, scenario)
+    recorded.plant_status = record.plant_status or recorded.plant_status
+    recorded.run_wall, recorded.cpu_percent = record.run_wall, record.cpu_percent
+    return recorded
 
 
 def figures_only(record: LoopRecord, exit_codes: dict[str, int | None]) -> LoopRun:
