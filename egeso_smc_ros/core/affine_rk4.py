@@ -233,11 +233,35 @@ def affine_loop(loop: ClosedLoop) -> AffineLoop:
         raise ConfigurationError(f"engine: 'affine' is not applicable: {problem}")
     plant, observer, controller = loop.plant, loop.observer, loop.controller
     law = controller.affine_law()
+    M, Bu, Bd = _loop_matrices(plant, observer, controller)
+    D = _rate_row(plant, observer, controller.state_dim)
+    K = _law_row(law, plant.n, observer, controller, D)
+    S, s_r = _surface_row(controller, plant.n, observer.n, len(D))
+    internal = plant.internal
+    return AffineLoop(
+        n=plant.n,
+        ng=observer.n,
+        p=controller.state_dim,
+        M=M,
+        Bu=Bu,
+        Bd=Bd,
+        K=K,
+        S=S,
+        s_r=s_r,
+        D=D,
+        internal_index=None if internal.function == "none" else internal.state,
+        law=law,
+    )
+
+
+def _loop_matrices(
+    plant: LinearPlant, observer: ExtendedStateObserver, controller: Controller
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """M, B_u and B_d of X' = M X + B_u u + B_d e (module docstring): the plant (eq. 1), the
+    observer driven by y = C x (eq. 7) and the EGESOBC compensator driven by d-hat (eq. 6)."""
     n, ng, p = plant.n, observer.n, controller.state_dim
     N = n + ng + p
     iz, izeta = n, n + ng  # offsets of z and zeta in X
-    i_d = iz + n  # d-hat = z[n]
-
     M = np.zeros((N, N))
     M[:n, :n] = plant.A
     M[iz:izeta, :n] = observer.L @ plant.C  # L y with y = C x
@@ -245,22 +269,35 @@ def affine_loop(loop: ClosedLoop) -> AffineLoop:
     if p:
         assert isinstance(controller, EGESOBC)
         M[izeta:, izeta:] = controller.compensator.phi
-        M[izeta:, i_d] = controller.compensator.Gamma[:, 0]
+        M[izeta:, iz + n] = controller.compensator.Gamma[:, 0]  # d-hat = z[n]
     Bu = np.zeros(N)
     Bu[:n] = plant.Bu[:, 0]
     Bu[iz:izeta] = observer.Bg[:, 0]
     Bd = np.zeros(N)
     Bd[:n] = plant.Bf[:, 0]
+    return M, Bu, Bd
 
-    # d-hat rate: z[n+1] (k_d >= 1) + L[n] (y - C_g z), as observer.estimate computes it.
-    k_d = observer.k_d
-    D = np.zeros(N)
-    if k_d >= 1:
-        D[i_d + 1] = 1.0
+
+def _rate_row(plant: LinearPlant, observer: ExtendedStateObserver, p: int) -> np.ndarray:
+    """The d-hat rate as a row of X: z[n+1] (k_d >= 1) + L[n] (y - C_g z), as
+    ``observer.estimate`` computes it."""
+    n, ng = plant.n, observer.n
+    D = np.zeros(n + ng + p)
+    if observer.k_d >= 1:
+        D[2 * n + 1] = 1.0
     D[:n] += observer.L[n, 0] * plant.C[0]
-    D[iz:izeta] -= observer.L[n, 0] * observer.Cg[0]
+    D[n : n + ng] -= observer.L[n, 0] * observer.Cg[0]
+    return D
 
-    K = np.zeros(N)
+
+def _law_row(
+    law: AffineLaw, n: int, observer: ExtendedStateObserver, controller: Controller, D: np.ndarray
+) -> np.ndarray:
+    """The law's terms as a row K of X, as ``Controller.law`` reads them: x-hat = z[:n],
+    D_0 = d-hat = z[n], D_1 = z[n+1] (``observer_state``) or the d-hat rate D X
+    (``estimate_rate``), D_j = z[n+j] for j >= 2, and the compensator state zeta."""
+    iz, izeta, i_d, k_d = n, n + observer.n, 2 * n, observer.k_d
+    K = np.zeros(len(D))
     K[iz : iz + n] = law.x_hat
     m = len(law.derivatives)
     if m:
@@ -277,33 +314,21 @@ def affine_loop(loop: ClosedLoop) -> AffineLoop:
             K[i_d + 1] += law.derivatives[1]
         for j in range(2, m):
             K[i_d + j] += law.derivatives[j]
-    if p:
+    if controller.state_dim:
         K[izeta:] = law.zeta
+    return K
 
-    S: np.ndarray | None = None
-    s_r = 0.0
-    if isinstance(controller, _SlidingModeController):
-        # sigma = c (x-hat - x_ref(r)) + c_d d-hat with x_ref(r) = r x_ref(1).
-        c = controller.surface.c[0]
-        S = np.zeros(N)
-        S[iz : iz + n] = c
-        S[i_d] = controller.surface.c_d
-        s_r = -float(c @ controller.x_ref(1.0))
-    internal = plant.internal
-    return AffineLoop(
-        n=n,
-        ng=ng,
-        p=p,
-        M=M,
-        Bu=Bu,
-        Bd=Bd,
-        K=K,
-        S=S,
-        s_r=s_r,
-        D=D,
-        internal_index=None if internal.function == "none" else internal.state,
-        law=law,
-    )
+
+def _surface_row(controller: Controller, n: int, ng: int, N: int) -> tuple[np.ndarray | None, float]:
+    """sigma = S X + s_r r for a sliding-mode controller (``None``, 0 otherwise):
+    sigma = c (x-hat - x_ref(r)) + c_d d-hat with x_ref(r) = r x_ref(1)."""
+    if not isinstance(controller, _SlidingModeController):
+        return None, 0.0
+    c = controller.surface.c[0]
+    S = np.zeros(N)
+    S[n : 2 * n] = c
+    S[2 * n] = controller.surface.c_d
+    return S, -float(c @ controller.x_ref(1.0))
 
 
 def rk4_linear_step(M: np.ndarray, h: float, X: np.ndarray, f: tuple[np.ndarray, ...]) -> np.ndarray:
@@ -512,6 +537,51 @@ def simulate_affine(
     divergence_bound
         Magnitude at which a state counts as diverged.
     """
+    run = _affine_run(loop, steps, dt, X0)
+    t, R, r, w = run.t, run.R, run.r, run.w
+    if not np.max(np.abs(X0), initial=0.0) < divergence_bound:
+        return trajectory_record(run.sys, loop, t[:0], R[:0], np.zeros(0), r[0][:0], w[0][:0], float(t[0]))
+    last, diverged_at, v_unsat = _affine_steps(run, steps, divergence_bound)
+    m = last + 1
+    return trajectory_record(
+        run.sys, loop, t[:m], R[:m], np.array(v_unsat[:m]), r[0][:m], w[0][:m], diverged_at
+    )
+
+
+@dataclass(frozen=True)
+class _AffineRun:
+    """What the step loop of :func:`simulate_affine` reads: the rows R (one per sample,
+    ``[u_1..u_4, e_1..e_4 | X | Q X]``, X from 8, Q X from ``pb``), the step matrix W, and per
+    projection row its stage constants per step and its 12 forcing coefficients, as floats."""
+
+    sys: AffineLoop
+    t: np.ndarray
+    r: tuple[np.ndarray, np.ndarray, np.ndarray]
+    w: tuple[np.ndarray, np.ndarray, np.ndarray]
+    R: np.ndarray
+    W: np.ndarray
+    pb: int
+    kc: tuple[Row, Row, Row, Row]
+    sc: tuple[Row, Row, Row, Row]
+    ec: tuple[Row, Row, Row, Row]
+    k_coef: Row
+    s_coef: Row
+    e_coef: Row
+    w_lists: tuple[Row, Row, Row]
+    switching: bool
+    d_fn: Callable[[float], float] | None
+    s_fn: Callable[[float], float]
+    g: float
+    lo: float
+    hi: float
+    iS: int
+    iE: int
+
+
+def _affine_run(loop: ClosedLoop, steps: int, dt: float, X0: np.ndarray) -> _AffineRun:
+    """The set-up of :func:`simulate_affine`: the affine loop, the profiles at the stage times,
+    the RK4 tables of the projection rows (the law, sigma when it switches, the state d_int
+    reads) and the rows' per-step constants."""
     sys = affine_loop(loop)
     controller, law = loop.controller, sys.law
     N, h = sys.N, dt
@@ -529,7 +599,6 @@ def simulate_affine(
             return zero
         return law.decay * np.exp(-law.decay_rate * (times - controller.t0))
 
-    # Projection rows: the law, sigma (when it switches), the state d_int reads.
     switching = bool(law.switching_gain)
     d_int = scalar_internal_term(loop.plant)
     rows = [sys.K]
@@ -544,24 +613,11 @@ def simulate_affine(
     q = Q.shape[0]
 
     times = (t, t_half, t_full)
-    kc1, kc2, kc3, kc4 = _stage_constants(
-        tab.forcing[0], tuple(law.r * r[i] + decay(times[i]) for i in range(3)), w
-    )
-    zeros12 = [0.0] * 12
     no_row = ([0.0] * (steps + 1),) * 4
-    sc1, sc2, sc3, sc4 = (
-        _stage_constants(tab.forcing[1], tuple(sys.s_r * r[i] for i in range(3)), w) if switching else no_row
-    )
-    ec1, ec2, ec3, ec4 = (
-        _stage_constants(tab.forcing[-1], (zero, zero, zero), w) if d_int is not None else no_row
-    )
-    k21, k21e, k31, k31e, k32, k32e, k41, k41e, k42, k42e, k43, k43e = _coefficients(tab.forcing[0])
-    s21, s21e, s31, s31e, s32, s32e, s41, s41e, s42, s42e, s43, s43e = (
-        _coefficients(tab.forcing[1]) if switching else zeros12
-    )
-    e21, e21e, e31, e31e, e32, e32e, e41, e41e, e42, e42e, e43, e43e = (
-        _coefficients(tab.forcing[-1]) if d_int is not None else zeros12
-    )
+    zeros12 = [0.0] * 12
+    kc = _stage_constants(tab.forcing[0], tuple(law.r * r[i] + decay(times[i]) for i in range(3)), w)
+    sc = _stage_constants(tab.forcing[1], tuple(sys.s_r * r[i] for i in range(3)), w) if switching else no_row
+    ec = _stage_constants(tab.forcing[-1], (zero, zero, zero), w) if d_int is not None else no_row
 
     # One row per sample: [u_1..u_4, e_1..e_4 | X | Q X]; a step maps row k to row k + 1.
     xb = 8  # X starts here
@@ -572,26 +628,41 @@ def simulate_affine(
     W = np.empty((N + q, 8 + N))
     W[:N, :8], W[:N, 8:] = tab.G, tab.Phi
     W[N:, :8], W[N:, 8:] = Q @ tab.G, Q @ tab.Phi
-    has_d = d_int is not None
-    d_fn = d_int if d_int is not None else _no_internal_term
-    if not has_d:  # e = w is known in advance
+    if d_int is None:  # e = w is known in advance
         R[:, 4], R[:, 5], R[:, 6], R[:, 7] = w[0], w[1], w[1], w[2]
     w1, w2, w4 = (a.tolist() for a in w)
+    return _AffineRun(
+        sys=sys, t=t, r=r, w=w, R=R, W=W, pb=pb, kc=kc, sc=sc, ec=ec,
+        k_coef=_coefficients(tab.forcing[0]),
+        s_coef=_coefficients(tab.forcing[1]) if switching else zeros12,
+        e_coef=_coefficients(tab.forcing[-1]) if d_int is not None else zeros12,
+        w_lists=(w1, w2, w4), switching=switching, d_fn=d_int, s_fn=scalar_reaching_term(controller),
+        g=float(law.switching_gain), lo=float(controller.saturation.lower),
+        hi=float(controller.saturation.upper), iS=4, iE=q - 4,
+    )  # fmt: skip
 
-    lo, hi = float(controller.saturation.lower), float(controller.saturation.upper)
-    s_fn = scalar_reaching_term(controller)
-    g = float(law.switching_gain)
-    iS = 4  # stage rows of sigma in Q X (when switching)
-    iE = q - 4  # stage rows of the d_int state (when present)
+
+# one piece: the step loop of the affine engine in plain floats; every name it reads is a
+# local of this function (split, they would become look-ups or calls at each of 14 000 steps)
+def _affine_steps(run: _AffineRun, steps: int, divergence_bound: float) -> tuple[int, float | None, Row]:
+    """Steps 0 .. steps - 1 of :func:`simulate_affine` (the four stages, then (R1)), checked for
+    divergence once a block; returns the last recorded sample, the divergence time (``None``)
+    and the law's unsaturated values v_1 per sample."""
+    R, W, t, pb, xb = run.R, run.W, run.t, run.pb, 8
+    kc1, kc2, kc3, kc4 = run.kc
+    sc1, sc2, sc3, sc4 = run.sc
+    ec1, ec2, ec3, ec4 = run.ec
+    k21, k21e, k31, k31e, k32, k32e, k41, k41e, k42, k42e, k43, k43e = run.k_coef
+    s21, s21e, s31, s31e, s32, s32e, s41, s41e, s42, s42e, s43, s43e = run.s_coef
+    e21, e21e, e31, e31e, e32, e32e, e41, e41e, e42, e42e, e43, e43e = run.e_coef
+    w1, w2, w4 = run.w_lists
+    switching, s_fn, g, lo, hi, iS, iE = run.switching, run.s_fn, run.g, run.lo, run.hi, run.iS, run.iE
+    has_d = run.d_fn is not None
+    d_fn = run.d_fn if run.d_fn is not None else _no_internal_term
     dot = np.dot
     v_unsat: Row = []
     record_v = v_unsat.append
     d1 = d2 = d3 = d4 = 0.0
-    diverged_at: float | None = None
-    last = steps  # the last recorded sample
-
-    if not np.max(np.abs(X0), initial=0.0) < divergence_bound:
-        return trajectory_record(sys, loop, t[:0], R[:0], np.zeros(0), r[0][:0], w[0][:0], float(t[0]))
     with np.errstate(all="ignore"):  # past a divergence only; that block is discarded
         for k in range(0, steps, DIVERGENCE_CHECK_BLOCK):
             end = min(k + DIVERGENCE_CHECK_BLOCK, steps)
@@ -641,19 +712,22 @@ def simulate_affine(
             ok = np.max(np.abs(R[k + 1 : end + 1, xb:pb]), axis=1) < divergence_bound
             if not ok.all():
                 last = k + int(np.argmin(ok))
-                diverged_at = float(t[last + 1])
-                break
-        else:  # the last sample: record stage 1 only
-            P = R[steps, pb:].tolist()
-            v1 = P[0] + kc1[steps]
-            if switching:
-                v1 += g * s_fn(P[iS] + sc1[steps])
-            R[steps, 0] = v1 if lo <= v1 <= hi else (lo if v1 < lo else (hi if v1 > hi else v1))
-            if has_d:
-                R[steps, 4] = w1[steps] + d_fn(P[iE] + ec1[steps])
-            record_v(v1)
-    m = last + 1
-    return trajectory_record(sys, loop, t[:m], R[:m], np.array(v_unsat[:m]), r[0][:m], w[0][:m], diverged_at)
+                return last, float(t[last + 1]), v_unsat
+        record_v(_last_sample(run, steps))
+    return steps, None, v_unsat
+
+
+def _last_sample(run: _AffineRun, steps: int) -> float:
+    """The last sample: stage 1 only, recorded into its row; returns v_1."""
+    R, lo, hi = run.R, run.lo, run.hi
+    P = R[steps, run.pb :].tolist()
+    v1 = P[0] + run.kc[0][steps]
+    if run.switching:
+        v1 += run.g * run.s_fn(P[run.iS] + run.sc[0][steps])
+    R[steps, 0] = v1 if lo <= v1 <= hi else (lo if v1 < lo else (hi if v1 > hi else v1))
+    if run.d_fn is not None:
+        R[steps, 4] = run.w_lists[0][steps] + run.d_fn(P[run.iE] + run.ec[0][steps])
+    return v1
 
 
 def trajectory_record(

@@ -179,58 +179,76 @@ def simulate(
     if sensor is not None and mode == "continuous":
         raise ConfigurationError("sensor: applies to sampled mode only (a sensor samples)")
     steps = round(horizon / dt)
-    plant, observer, controller = loop.plant, loop.observer, loop.controller
-    n, nz = plant.n, observer.n
-    rec = _Recorder(steps + 1, n, nz)
-    diverged_at: float | None = None
-
+    rec = _Recorder(steps + 1, loop.plant.n, loop.observer.n)
     if mode == "continuous":
         evaluate, X0 = continuous_closed_loop(loop)
         if engine == "affine" or (engine == "auto" and affine_engine_problem(loop) is None):
             return simulate_affine(loop, steps, dt, X0, DIVERGENCE_BOUND)
-
-        def f(t: float, X: np.ndarray) -> np.ndarray:
-            return evaluate(t, X)[0]
-
-        X = X0
-        # Past a divergence (e.g. exp(x1) beyond the float range, long before the bound) a step
-        # yields inf or nan; that is silent here and the check at the next sample stops the run.
-        with np.errstate(over="ignore", invalid="ignore"):
-            for k in range(steps + 1):
-                t = sample_time(k, dt)
-                if _diverged(X):
-                    diverged_at = t
-                    break
-                k1, out, est, y = evaluate(t, X)
-                w = loop.disturbance(t)
-                xs = X[:n]
-                rec.add(t, xs, X[n : n + nz], y, loop.setpoint(t), w, plant.disturbance(xs, w), out, est)
-                if k == steps:
-                    break
-                h = dt
-                k2 = f(t + 0.5 * h, X + 0.5 * h * k1)
-                k3 = f(t + 0.5 * h, X + 0.5 * h * k2)
-                k4 = f(t + h, X + h * k3)
-                X = X + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        diverged_at = _generic_rk4(loop, steps, dt, evaluate, X0, rec)
     else:
-        sampled_plant = SampledPlant(plant, loop.initial_states()[0], plant_substeps)
-        sampled_observer = SampledObserver(observer, loop.x_hat0, dt)
-        sampled_controller = SampledController(controller, dt)
-        u = 0.0
+        diverged_at = _sampled_loop(loop, steps, dt, plant_substeps, sensor, rec)
+    return rec.result(mode, loop.controller.name, loop.plant.n, diverged_at)
+
+
+def _generic_rk4(
+    loop: ClosedLoop,
+    steps: int,
+    dt: float,
+    evaluate: Callable[[float, np.ndarray], tuple[np.ndarray, ControlOutput, Estimate, float]],
+    X0: np.ndarray,
+    rec: _Recorder,
+) -> float | None:
+    """The continuous mode's per-stage reference loop (``engine="generic"``): classical RK4 of
+    :func:`continuous_closed_loop`, every sample into ``rec``; returns the divergence time."""
+    plant, n, nz = loop.plant, loop.plant.n, loop.observer.n
+
+    def f(t: float, X: np.ndarray) -> np.ndarray:
+        return evaluate(t, X)[0]
+
+    X = X0
+    # Past a divergence (e.g. exp(x1) beyond the float range, long before the bound) a step
+    # yields inf or nan; that is silent here and the check at the next sample stops the run.
+    with np.errstate(over="ignore", invalid="ignore"):
         for k in range(steps + 1):
             t = sample_time(k, dt)
-            x = sampled_plant.x
-            if _diverged(x, sampled_observer.z if sampled_observer.started else x):
-                diverged_at = t
-                break
-            y = sampled_plant.output()
-            est = sampled_observer.update(sensor.measure(y) if sensor is not None else y, u)
-            r, w = loop.setpoint(t), loop.disturbance(t)
-            out = sampled_controller.update(t, est, r)
-            assert sampled_observer.z is not None
-            rec.add(t, x, sampled_observer.z, y, r, w, sampled_plant.disturbance(w), out, est)
+            if _diverged(X):
+                return t
+            k1, out, est, y = evaluate(t, X)
+            w = loop.disturbance(t)
+            xs = X[:n]
+            rec.add(t, xs, X[n : n + nz], y, loop.setpoint(t), w, plant.disturbance(xs, w), out, est)
             if k == steps:
                 break
-            u = out.u
-            sampled_plant.step(u, w, dt)
-    return rec.result(mode, controller.name, n, diverged_at)
+            h = dt
+            k2 = f(t + 0.5 * h, X + 0.5 * h * k1)
+            k3 = f(t + 0.5 * h, X + 0.5 * h * k2)
+            k4 = f(t + h, X + h * k3)
+            X = X + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return None
+
+
+def _sampled_loop(
+    loop: ClosedLoop, steps: int, dt: float, plant_substeps: int, sensor: Sensor | None, rec: _Recorder
+) -> float | None:
+    """The sampled mode: the blocks of :mod:`.sampled` (plant with u and w held, the observer's
+    and controller's exact steps), every sample into ``rec``; returns the divergence time."""
+    sampled_plant = SampledPlant(loop.plant, loop.initial_states()[0], plant_substeps)
+    sampled_observer = SampledObserver(loop.observer, loop.x_hat0, dt)
+    sampled_controller = SampledController(loop.controller, dt)
+    u = 0.0
+    for k in range(steps + 1):
+        t = sample_time(k, dt)
+        x = sampled_plant.x
+        if _diverged(x, sampled_observer.z if sampled_observer.started else x):
+            return t
+        y = sampled_plant.output()
+        est = sampled_observer.update(sensor.measure(y) if sensor is not None else y, u)
+        r, w = loop.setpoint(t), loop.disturbance(t)
+        out = sampled_controller.update(t, est, r)
+        assert sampled_observer.z is not None
+        rec.add(t, x, sampled_observer.z, y, r, w, sampled_plant.disturbance(w), out, est)
+        if k == steps:
+            break
+        u = out.u
+        sampled_plant.step(u, w, dt)
+    return None
