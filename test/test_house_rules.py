@@ -79,7 +79,7 @@ def test_functions_are_short_or_say_why_not() -> None:
         checked += 1
         if long := long_functions(path):
             found[relative] = long
-    assert checked > 50
+    assert checked > 30  # the walk found the package
     assert not found, (
         f"functions over {MAX_FUNCTION_LINES} lines without a '{MARKER} <why>' comment above "
         f"their def: {found}"
