@@ -1,6 +1,6 @@
 """Batch engine: N closed loops simulated at once, vectorised over the members.
 
-A batch is N :class:`~.simulation.ClosedLoop` members of one structure (same state dimensions,
+A batch is N :class:`~.closed_loop.ClosedLoop` members of one structure (same state dimensions,
 same kind of controller, observer and internal disturbance) that share the time grid, the set
 point r(t) and the shape of the disturbance w(t). Typical batches:
 

@@ -195,7 +195,7 @@ def linear_loop(loop: object) -> LinearLoop:
     Parameters
     ----------
     loop
-        A :class:`~.simulation.ClosedLoop`; its plant is the one the design was built on (it
+        A :class:`~.closed_loop.ClosedLoop`; its plant is the one the design was built on (it
         fixes the dimensions; any plant of the same dimensions can then be closed).
 
     Raises

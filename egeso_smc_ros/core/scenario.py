@@ -1,7 +1,7 @@
 """Scenarios from YAML: plant, initial state, set point, disturbance, horizon, controllers.
 
 A scenario file (``config/scenarios/<name>.yaml``) is the single source of truth for a run; the
-core builds a :class:`~.simulation.ClosedLoop` per controller from it. Every field is checked and
+core builds a :class:`~.closed_loop.ClosedLoop` per controller from it. Every field is checked and
 an error names the file and the field.
 """
 
