@@ -94,8 +94,8 @@ def end_to_end(samples: int, repeats: int, cores: int, folder: Path) -> dict[str
 
 def breakdown(samples: int, cores: int, folder: Path) -> dict[str, dict[str, float]]:
     """sweep.run's statistics in this process and on a started cluster."""
-    from egeso_smc_ros import sweep
     from egeso_smc_ros.runs import sweep as sw
+    from egeso_smc_ros.runs import sweep_executor as sweep
 
     job = sw.job_from_scenario(SCENARIO, samples=samples, seed=0, horizon=None, mode=None, chunk_size=100)
     found: dict[str, dict[str, float]] = {}

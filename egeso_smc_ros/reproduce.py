@@ -18,178 +18,23 @@ validation run.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
-import math
 import sys
-import warnings
 from pathlib import Path
-from typing import Any
-
-import yaml
 
 from .core.errors import ConfigurationError, DesignError
 from .core.margins import margin_warnings
-from .core.metrics import INDEX_NAMES
-from .core.profiles import profile_from_dict
-from .core.scenario import Scenario, load_scenario
-from .core.simulation import SIMULATION_MODES, SimulationResult, simulate
-
-TARGETS = ("table1", "table2", "slfm")
-PAPER_CONTROLLERS = ("gesobc", "egesobc", "lesosmc", "proposed")
-COLUMN_TITLES = {
-    "IAE": "IAE",
-    "ISE": "ISE",
-    "ITAE": "ITAE",
-    "ITSE": "ITSE",
-    "control_ITAE": "u ITAE",
-}
-
-
-def paper_tables() -> dict[str, Any]:
-    """The published tables (comparison column only), from config/paper_tables.yaml."""
-    from .core.scenario import scenario_dirs
-
-    for d in scenario_dirs():
-        path = d.parent / "paper_tables.yaml"
-        if path.is_file():
-            return yaml.safe_load(path.read_text())
-    raise ConfigurationError("paper_tables.yaml: not found beside the scenario files")
-
-
-def _scale_label(scale: float) -> str:
-    if scale == 1.0:
-        return ""
-    return f" (1e{round(math.log10(scale))})"
-
-
-def format_table(table: dict[str, Any], ours: dict[str, dict[str, float]], labels: dict[str, str]) -> str:
-    """The paper's table with 'ours / paper (ratio)' in each cell, in the paper's scale."""
-    scale = {k: table["scale"].get(k, 1.0) for k in INDEX_NAMES}
-    head = ["Controller".ljust(22)] + [
-        f"{COLUMN_TITLES[k]}{_scale_label(scale[k])}".ljust(25) for k in INDEX_NAMES
-    ]
-    lines = [table["title"], "cell: ours / paper (ours/paper)", " | ".join(head)]
-    lines.append("-" * len(lines[-1]))
-    for key, indices in ours.items():
-        paper_row = table["rows"].get(key, {})
-        cells = [labels[key].ljust(22)]
-        for k in INDEX_NAMES:
-            value = indices[k] / scale[k]
-            if k in paper_row:
-                ref = float(paper_row[k])
-                cells.append(f"{value:.4g} / {ref:.4g} ({value / ref:.3f})".ljust(25))
-            else:
-                cells.append(f"{value:.4g} / -".ljust(25))
-        lines.append(" | ".join(cells))
-    return "\n".join(lines)
-
-
-def run_scenario(
-    scenario: Scenario, keys: list[str], mode: str | None = None
-) -> tuple[dict[str, SimulationResult], list[str]]:
-    """Simulate each controller key of ``scenario``; returns results by key and design notes."""
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        loops = {key: scenario.build_loop(key) for key in keys}
-    results = {
-        key: simulate(loop, scenario.horizon, scenario.step, mode or scenario.mode)
-        for key, loop in loops.items()
-    }
-    return results, sorted({str(w.message) for w in caught})
-
-
-def write_plots(
-    target: str, scenario: Scenario, results: dict[str, SimulationResult], folder: Path
-) -> list[Path]:
-    """The paper's figures for this target (2-4, 5-7 or 10-14)."""
-    from .figures import plots
-
-    by_label = {scenario.label(k): r for k, r in results.items()}
-    proposed = results.get("proposed") or next(iter(results.values()))
-    names = list(scenario.plant.state_names)
-    out = []
-    if target == "slfm":
-        out.append(
-            plots.slfm_tracking(
-                by_label,
-                folder / "figure10_slfm_theta_alpha.png",
-                "SLFM: theta tracking and tip deflection alpha",
-            )
-        )
-        out.append(
-            plots.control_signal(by_label, folder / "figure11_slfm_control.png", "V", "SLFM: motor voltage")
-        )
-        out.append(
-            plots.sliding_surface(by_label, folder / "figure12_slfm_sigma.png", "SLFM: sliding surface")
-        )
-        units = ["theta [rad]", "alpha [rad]", "theta' [rad/s]", "alpha' [rad/s]"]
-        out.append(
-            plots.states_true_and_estimated(
-                proposed,
-                folder / "figure13_slfm_states.png",
-                units,
-                "SLFM (proposed): actual and estimated states",
-            )
-        )
-        out.append(
-            plots.disturbance_estimate(
-                proposed,
-                folder / "figure14_slfm_disturbance.png",
-                "rad/s^2",
-                "SLFM (proposed): disturbance estimate and its error",
-            )
-        )
-        return out
-    if target == "own":  # a scenario of one's own: output and control signal
-        out.append(
-            plots.output_and_control(
-                by_label, folder / f"{scenario.name}_output_control.png", "y", "u", scenario.description
-            )
-        )
-        return out
-    first, example = (2, 1) if target == "table1" else (5, 2)
-    out.append(
-        plots.output_and_control(
-            by_label,
-            folder / f"figure{first:02d}_example{example}_output_control.png",
-            "y",
-            "u",
-            f"Example {example}: output and control signal",
-        )
-    )
-    out.append(
-        plots.sliding_surface(
-            by_label,
-            folder / f"figure{first + 1:02d}_example{example}_sigma.png",
-            f"Example {example}: sliding surface",
-        )
-    )
-    out.append(
-        plots.estimation_errors(
-            proposed,
-            folder / f"figure{first + 2:02d}_example{example}_errors.png",
-            names,
-            f"Example {example} (proposed): estimation errors",
-        )
-    )
-    return out
-
-
-def with_run(scenario: Scenario, setpoint: str | None, horizon: float | None) -> Scenario:
-    """``scenario`` with the set point and horizon given on the command line (None: its own)."""
-    if setpoint is not None:
-        try:
-            spec = yaml.safe_load(setpoint)
-        except yaml.YAMLError:
-            raise ConfigurationError(f"--setpoint: not valid YAML: {setpoint!r}") from None
-        profile_from_dict(spec, "--setpoint")
-        scenario = dataclasses.replace(scenario, setpoint_spec=spec)
-    if horizon is not None:
-        if not (math.isfinite(horizon) and horizon > 0):
-            raise ConfigurationError(f"--horizon: must be positive, got {horizon}")
-        scenario = dataclasses.replace(scenario, horizon=horizon)
-    return scenario
+from .core.scenario import load_scenario
+from .core.simulation import SIMULATION_MODES
+from .figures.paper_figures import write_plots
+from .runs.reproduction import (
+    PAPER_CONTROLLERS,
+    TARGETS,
+    format_table,
+    paper_tables,
+    run_scenario,
+    with_run,
+)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -37,6 +37,8 @@ from egeso_smc_ros.core.plant import preset
 from egeso_smc_ros.core.scenario import find_scenario, load_scenario
 from egeso_smc_ros.core.simulation import ClosedLoop, simulate
 from egeso_smc_ros.runs import sweep as sw
+from egeso_smc_ros.runs import sweep_executor
+from egeso_smc_ros.runs.sweep_executor import default_out
 
 pq = pytest.importorskip("pyarrow.parquet")
 
@@ -241,7 +243,7 @@ def test_the_default_runs_in_this_process_and_the_first_line_says_so(
     def no_cluster(*_args: object, **_kwargs: object) -> None:
         raise AssertionError("the default started a Dask cluster")
 
-    monkeypatch.setattr(sweep, "DaskExecutor", no_cluster)
+    monkeypatch.setattr(sweep_executor, "DaskExecutor", no_cluster)
     args = ["slfm_robustness", "--controllers", "gesobc", "--samples", "4", "--horizon", "0.2"]
     code, text, err = _run(capsys, *args, "--out", str(tmp_path / "default"))
     assert code == 0, err
@@ -308,8 +310,8 @@ def test_a_rerun_computes_only_the_missing_chunks(tmp_path: Path, capsys: pytest
 def test_the_default_folder_depends_on_the_arguments() -> None:
     job = sw.job_from_scenario("slfm_robustness", samples=10)
     m = sw.manifest_of(job, sw.prepare(job))
-    assert sweep.default_out(m) == sweep.default_out(dict(m))
-    assert sweep.default_out(m) != sweep.default_out({**m, "seed": 1})
+    assert default_out(m) == default_out(dict(m))
+    assert default_out(m) != default_out({**m, "seed": 1})
 
 
 # --- bad input ---------------------------------------------------------------------------------------

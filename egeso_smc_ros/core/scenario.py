@@ -1,7 +1,7 @@
 """Scenarios from YAML: plant, initial state, set point, disturbance, horizon, controllers.
 
 A scenario file (``config/scenarios/<name>.yaml``) is the single source of truth for a run; the
-core builds a :class:`~.simulation.ClosedLoop` per controller from it. Every field is checked and
+core builds a :class:`~.closed_loop.ClosedLoop` per controller from it. Every field is checked and
 an error names the file and the field.
 """
 
@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from .closed_loop import ClosedLoop
 from .compensator import synthesize_compensator
 from .controllers import EGESOBC, EGESOSMC, GESOBC, LESOSMC, Controller, equivalent_state_feedback
 from .errors import ConfigurationError, DesignError, as_finite_float, as_matrix
@@ -27,7 +28,7 @@ from .observer import ExtendedStateObserver
 from .placement import state_feedback_gain
 from .plant import InternalDisturbance, LinearPlant, Saturation, preset
 from .profiles import profile_from_dict
-from .simulation import SIMULATION_MODES, ClosedLoop
+from .simulation import SIMULATION_MODES
 from .surface import SlidingSurface, explicit_surface, output_surface
 from .uncertainty import Uncertainty, parse_uncertainty
 from .zeros import disturbance_order
