@@ -126,37 +126,41 @@ def main() -> int:
         t0 = time.perf_counter()
         simulate(scenario.build_loop("proposed"), args.duration, scenario.step, mode="sampled")
         core = (time.perf_counter() - t0) / n * 1e6
-        rows = {
-            layout: run_layout(layout, args.duration, args.rate, Path(tmp))
-            for layout in args.layouts.split(",")
-        }
-    per_sample = 1e6 / args.rate / n  # us of thread time one profiler sample stands for, per loop sample
+        short = args.duration / 5
+        n_short = round(short / scenario.step) + 1
+        rows = {}
+        for layout in args.layouts.split(","):
+            long_run, wall = run_layout(layout, args.duration, args.rate, Path(tmp))
+            short_run, wall_short = run_layout(layout, short, args.rate, Path(tmp))
+            found = {p: c - short_run.get(p, Counter()) for p, c in long_run.items()}
+            rows[layout] = (found, (wall - wall_short) / (n - n_short) * n)
     print(f"recorded lockstep SLFM, proposed, {args.duration:g} s ({n} samples), py-spy at {args.rate} Hz")
     print(
         f"floor: JointState round trip in one process {floor:.1f} us; the core alone {core:.1f} us a sample\n"
     )
-    concerns = [c for c, _ in CONCERNS] + [EXECUTOR, RCLPY, "other Python"]
-    head = "".join(f"{layout:>12s}" for layout in rows)
-    print(f"{'us a sample (all processes)':44s}{head}")
-    totals = {
-        layout: sum(sum(c.values()) for c in found.values()) * per_sample
+    # Each process's spinning thread: its samples' shares of the run's wall time a sample (py-spy
+    # does not keep its rate over several processes; the shares are what it measures).
+    walls = {layout: wall / n * 1e6 for layout, (_, wall) in rows.items()}
+    cost = {
+        layout: {
+            concern: sum(c.get(concern, 0) / max(1, sum(c.values())) for c in found.values()) * walls[layout]
+            for concern in [*(c for c, _ in CONCERNS), EXECUTOR, RCLPY, "other Python"]
+        }
         for layout, (found, _) in rows.items()
     }
-    for concern in concerns:
-        cells = []
-        for found, _ in rows.values():
-            cells.append(sum(c.get(concern, 0) for c in found.values()) * per_sample)
+    print(f"{'us a sample, summed over the processes':44s}" + "".join(f"{layout:>12s}" for layout in rows))
+    for concern in cost[next(iter(rows))]:
+        cells = [cost[layout][concern] for layout in rows]
         if any(v >= 0.5 for v in cells):
             print(f"  {concern:42s}" + "".join(f"{v:12.1f}" for v in cells))
-    print(f"  {'sum: spinning threads':42s}" + "".join(f"{totals[layout]:12.1f}" for layout in rows))
-    walls = [wall / n * 1e6 for _, wall in rows.values()]
-    print(f"  {'wall time of the run a sample':42s}" + "".join(f"{w:12.1f}" for w in walls))
-    print(f"  {'  x the floor':42s}" + "".join(f"{w / floor:12.2f}" for w in walls))
+    print(f"  {'wall time of the run a sample':42s}" + "".join(f"{walls[layout]:12.1f}" for layout in rows))
+    print(f"  {'  x the floor':42s}" + "".join(f"{walls[layout] / floor:12.2f}" for layout in rows))
+    print(f"  {'  x the core alone':42s}" + "".join(f"{walls[layout] / core:12.2f}" for layout in rows))
+    print("\n(the executor's line includes a process's waiting for the others: each process's thread")
+    print(" is counted over the whole wall time, so a layout of k processes sums to k x the wall)")
     for layout, (found, _) in rows.items():
-        print(
-            f"\n{layout}: processes "
-            + ", ".join(f"{p} ({sum(c.values()) * per_sample:.0f} us)" for p, c in found.items())
-        )
+        seen = ", ".join(f"{p} ({sum(c.values())} samples)" for p, c in found.items())
+        print(f"{layout}: {seen}")
     return 0
 
 
