@@ -6,9 +6,10 @@ Side by side in one run, repetitions interleaved, the command a user types
 (``python -m egeso_smc_ros.sweep slfm_robustness --controllers proposed --samples N``), as a
 fresh process, wall time:
 
-- ``default``: as the command chooses without flags (this process);
-- ``--workers C``: a local Dask cluster of one worker per core (C = the cores here; the old
-  default);
+- ``default``: as the command chooses without flags (a pool of one forked process a core);
+- ``--workers 0``: this process alone;
+- ``--workers C``: a local Dask cluster of one worker per core (C = the cores here; the default
+  before issue 22);
 - ``OPENBLAS_NUM_THREADS=1``: this process with the setting Dask gives its workers;
 - ``two at once``: two plain processes side by side, N/2 members each (what the cores give
   without Dask: the wall time of the pair).
@@ -71,14 +72,21 @@ def timed(commands: list[list[str]], env: dict[str, str] | None = None) -> float
 def end_to_end(samples: int, repeats: int, cores: int, folder: Path) -> dict[str, list[float]]:
     single_blas = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     ways = {
-        "default (this process)": lambda o: ([command(samples, o / "a")], None),
+        f"default (pool of {cores} forked processes)": lambda o: ([command(samples, o / "a")], None),
+        "--workers 0 (this process)": lambda o: ([command(samples, o / "b", "--workers", "0")], None),
         f"--workers {cores} (local Dask cluster)": lambda o: (
-            [command(samples, o / "b", "--workers", str(cores))],
+            [command(samples, o / "c", "--workers", str(cores))],
             None,
         ),
-        "this process, OPENBLAS_NUM_THREADS=1": lambda o: ([command(samples, o / "c")], single_blas),
+        "this process, OPENBLAS_NUM_THREADS=1": lambda o: (
+            [command(samples, o / "d", "--workers", "0")],
+            single_blas,
+        ),
         "two processes at once, N/2 each": lambda o: (
-            [command(samples // 2, o / "d1", seed=0), command(samples // 2, o / "d2", seed=1)],
+            [
+                command(samples // 2, o / "e1", "--workers", "0", seed=0),
+                command(samples // 2, o / "e2", "--workers", "0", seed=1),
+            ],
             None,
         ),
     }
@@ -102,6 +110,13 @@ def breakdown(samples: int, cores: int, folder: Path) -> dict[str, dict[str, flo
     stats = sweep.run(job, ["proposed"], folder / "serial", progress=False)
     found["this process"] = {"start_s": 0.0, "close_s": 0.0, **stats}
     t0 = time.perf_counter()
+    pool = sweep.ProcessPool(cores)
+    start_s = time.perf_counter() - t0
+    stats = sweep.run(job, ["proposed"], folder / "pool", progress=False, executor=pool)
+    t0 = time.perf_counter()
+    pool.close()
+    found[f"pool of {cores}"] = {"start_s": start_s, "close_s": time.perf_counter() - t0, **stats}
+    t0 = time.perf_counter()
     executor = sweep.DaskExecutor(cores)
     start_s = time.perf_counter() - t0
     stats = sweep.run(job, ["proposed"], folder / "cluster", progress=False, executor=executor)
@@ -122,27 +137,29 @@ def main() -> int:
         folder = Path(tmp)
         times = end_to_end(args.samples, args.repeats, cores, folder)
         parts = breakdown(args.samples, cores, folder)
-    base = statistics.median(times["default (this process)"])
-    print("\nthe command, wall s (median of the repeats), and x the default")
+    base = statistics.median(times["--workers 0 (this process)"])
+    print("\nthe command, wall s (median of the repeats), and x this process")
     for name, values in times.items():
         median = statistics.median(values)
         each = ", ".join(f"{v:.2f}" for v in values)
         print(f"  {name:40s} {median:6.2f} s   x{median / base:4.2f}   ({each})")
     print("\nwhere the time goes (sweep.run in this process; chunk sums over all chunks)")
     head = ("start", "run", "close", "chunk wall", "chunk CPU", "write")
-    print(f"  {'':14s} " + " ".join(f"{h:>10s}" for h in head))
+    print(f"  {'':16s} " + " ".join(f"{h:>10s}" for h in head))
     for name, s in parts.items():
         chunk_wall = s["simulate_s"] + s["draw_s"] + s["prepare_s"]
         row = (s["start_s"], s["wall_s"], s["close_s"], chunk_wall, s["cpu_s"], s["write_s"])
-        print(f"  {name:14s} " + " ".join(f"{v:10.2f}" for v in row))
+        print(f"  {name:16s} " + " ".join(f"{v:10.2f}" for v in row))
     serial, cluster = parts["this process"], parts[f"cluster of {cores}"]
     cpu_ratio = cluster["cpu_s"] / serial["cpu_s"]
     waiting = (cluster["simulate_s"] + cluster["draw_s"]) / cluster["cpu_s"]
+    pool_ratio = parts[f"pool of {cores}"]["cpu_s"] / serial["cpu_s"]
     print(f"\n  CPU of the chunks on the cluster's workers / in this process: x{cpu_ratio:.2f}")
+    print(f"  CPU of the chunks on the pool's processes / in this process: x{pool_ratio:.2f}")
     print(f"  wall / CPU of the chunks on the workers: x{waiting:.2f}")
     floor_ms = serial["simulate_s"] / args.samples * 1e3
     print(f"  floor (the core alone, in this process): {floor_ms:.2f} ms a trajectory")
-    offered = [n for n in times if not n.startswith("two")]  # the ways the command can run
+    offered = [n for n in times if not n.startswith(("two", "this process,"))]  # the command's ways
     fastest = min(offered, key=lambda n: statistics.median(times[n]))
     print(f"\nfastest way of the command here: {fastest}")
     return 0

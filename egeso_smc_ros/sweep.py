@@ -9,11 +9,12 @@ Usage::
         [--u-limit U] [--alpha-limit A]]
 
 SCENARIO is a scenario with an ``uncertainty:`` block (e.g. ``slfm_robustness``). The members
-are cut into chunks (``--chunk-size``, default 100) that run in this process (the default, and
-``--workers 0`` / ``--no-cluster``: the fastest way measured on one machine, see
-``bench/bench_sweep_default.py``), on a local Dask cluster of N worker processes (``--workers N``)
-or on an existing Dask scheduler (``--cluster tcp://host:port``; its workers need this package
-installed): the cluster is for more machines or more cores. The client writes each finished
+are cut into chunks (``--chunk-size``, default 100) that run on a pool of processes forked from
+this one, one a core (the default: the fastest way measured on one machine, see
+``bench/bench_sweep_default.py``), in this process (``--workers 0`` / ``--no-cluster``), on a
+local Dask cluster of N worker processes (``--workers N``) or on an existing Dask scheduler
+(``--cluster tcp://host:port``; its workers need this package installed): the cluster is for
+more machines. The client writes each finished
 chunk to ``OUT/chunks/`` as it completes, so memory stays O(chunk) and an interrupted sweep
 resumes when the same command is run again. The same seed gives the same rows anywhere.
 
@@ -21,16 +22,14 @@ Output (``--out``, default ``out/sweep/<scenario>_<hash of the arguments>``): ``
 and ``runs.csv`` (one row per controller and member), ``summary.json`` and ``summary.md`` (per
 controller: fraction stable, settled, linearly stable, p5 / p50 / p95 of each index over the
 stable members; :mod:`~egeso_smc_ros.runs.sweep`), with ``--plots`` ``figures/`` (index
-distributions, a stability / IAE map over two varied parameters, ``--map``). The summary is
-also printed.
+distributions, a stability / IAE map over two varied parameters, ``--map``), also printed.
 
 ``--tune KEY`` searches the gains of one sliding-mode controller (Optuna, TPE;
 :mod:`~egeso_smc_ros.runs.tuning`) that minimise ``--tune-index`` at its 95th percentile over
 the first ``--tune-samples`` members, every member stable and the 95th percentiles of peak |u|
 and peak |alpha| within ``--u-limit`` and ``--alpha-limit``; it prints the controller's spec
-with those gains as YAML to paste into the scenario.
-
-Exit: 0 done (or stopped by ``--max-chunks``), 2 bad input (one line), 1 a chunk failed, 130 interrupted.
+with those gains as YAML to paste into the scenario. Exit: 0 done (or stopped by
+``--max-chunks``), 2 bad input (one line), 1 a chunk failed, 130 interrupted.
 """
 
 from __future__ import annotations
@@ -54,8 +53,8 @@ PAPER_CONTROLLERS = ("gesobc", "egesobc", "lesosmc", "proposed")
 JOB_ARGUMENTS = ("samples", "seed", "horizon", "mode", "chunk_size")  # flags of sw.job_from_scenario
 
 
-def default_workers(args: argparse.Namespace) -> tuple[int, str]:
-    """Local Dask workers (0: this process) and why (:func:`.runs.sweep_executor.choose`)."""
+def default_workers(args: argparse.Namespace) -> se.Choice:
+    """Where the chunks run, and why (:func:`.runs.sweep_executor.choose`)."""
     return se.choose(args.no_cluster, args.workers, args.cluster)
 
 
@@ -105,12 +104,13 @@ def main(argv: list[str] | None = None) -> int:
         job = sw.job_from_scenario(args.scenario, **{k: getattr(args, k) for k in JOB_ARGUMENTS})
         sel = se.select(job, args.controllers, args.map, args.tune, PAPER_CONTROLLERS)
         out = args.out or se.default_out(sw.manifest_of(job, sel.prepared))
-        workers, why = default_workers(args)
-        say(f"sweep: computing {why}")
-        se.check_installed(cluster=bool(workers or args.cluster), tuning=bool(args.tune))
+        choice = default_workers(args)
+        say(f"sweep: computing {choice.why}")
+        se.check_installed(cluster=bool(choice.dask_workers or args.cluster), tuning=bool(args.tune))
         say(sel.prepared.uncertainty.describe())
         stats = se.run(
-            job, sel.controllers, out, workers=workers, cluster=args.cluster, max_chunks=args.max_chunks,
+            job, sel.controllers, out, workers=choice.dask_workers, cluster=args.cluster,
+            pool=choice.pool_workers, max_chunks=args.max_chunks,
             progress=False if args.json else None, log=say,
         )  # fmt: skip
         if not stats["complete"]:

@@ -234,23 +234,31 @@ def test_a_member_that_diverges_is_a_row(tmp_path: Path, capsys: pytest.CaptureF
 # --- executors and resumption --------------------------------------------------------------------
 
 
-def test_the_default_runs_in_this_process_and_the_first_line_says_so(
+def test_the_default_is_a_pool_of_forked_processes_with_the_serial_rows_and_says_so(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """On one machine a local cluster was measured slower than this process (issue 22, and
-    bench/bench_sweep_default.py): the default starts none, and says which way it chose."""
+    """On one machine a local Dask cluster was measured slower than one process, and a pool of
+    processes forked from this one faster (issue 22, bench/bench_sweep_default.py): the default
+    starts no cluster, uses one process a core, says which way it chose, and gives the rows of
+    the chunks run one after the other in this process."""
 
     def no_cluster(*_args: object, **_kwargs: object) -> None:
         raise AssertionError("the default started a Dask cluster")
 
     monkeypatch.setattr(sweep_executor, "DaskExecutor", no_cluster)
-    args = ["slfm_robustness", "--controllers", "gesobc", "--samples", "4", "--horizon", "0.2"]
+    monkeypatch.setattr(sweep_executor, "cores", lambda: 2)  # as on this 2-core machine
+    args = ["slfm_robustness", "--controllers", "gesobc", "--samples", "8", "--horizon", "0.2"]
+    args += ["--chunk-size", "2"]
     code, text, err = _run(capsys, *args, "--out", str(tmp_path / "default"))
     assert code == 0, err
     first = text.splitlines()[0]
-    assert first.startswith("sweep: computing in this process (the default: the fastest way measured"), first
-    assert "--workers N" in first and "--cluster ADDRESS" in first
-    assert "computing 1 in this process" in text
+    assert first.startswith("sweep: computing in a pool of 2 processes of this machine (the default"), first
+    assert "--workers 0" in first and "--workers N" in first and "--cluster ADDRESS" in first
+    assert "computing 4 in a pool of 2 processes" in text
+    code, text, err = _run(capsys, *args, "--workers", "0", "--out", str(tmp_path / "serial"))
+    assert code == 0, err
+    assert text.splitlines()[0] == "sweep: computing in this process (asked)"
+    _same_rows(_rows(tmp_path / "default"), _rows(tmp_path / "serial"))
 
 
 @pytest.mark.timeout(180)

@@ -2,7 +2,8 @@
 
 :func:`run` computes the chunks of a :class:`~.sweep.SweepJob` that are not on disk yet, on an
 executor that yields :class:`~.sweep.ChunkResult` objects as they complete: the chunks one after
-the other in this process (:func:`serial_results`) or as tasks of a Dask client
+the other in this process (:func:`serial_results`), on a pool of processes forked from this one
+(:class:`ProcessPool`, the default on more than one core) or as tasks of a Dask client
 (:class:`DaskExecutor`: a local cluster of single-threaded worker processes, or an existing
 scheduler). The client writes each finished chunk as it arrives, so memory stays O(chunk) and an
 interrupted sweep resumes. :func:`finish` merges the chunks and writes the summaries.
@@ -15,6 +16,7 @@ import itertools
 import json
 import logging
 import os
+import sys
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -27,22 +29,40 @@ from . import sweep as sw
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
-def choose(no_cluster: bool, workers: int | None, cluster: str | None) -> tuple[int, str]:
-    """How many local Dask workers (0: this process), and why, for the sweep's first line.
+@dataclass(frozen=True)
+class Choice:
+    """Where the chunks run: ``dask_workers`` local Dask workers (or ``--cluster``), else a pool
+    of ``pool_workers`` forked processes, else (both 0) this process; ``why`` for the first line."""
 
-    In this process by default: on one machine (2 cores here) a local cluster was measured
-    slower than one process, by its start and stop (about 1.4 s) and by the chunks' CPU, which
-    grows when both cores compute (``bench/bench_sweep_default.py`` measures it side by side)."""
+    dask_workers: int
+    pool_workers: int
+    why: str
+
+
+def choose(no_cluster: bool, workers: int | None, cluster: str | None) -> Choice:
+    """Where the chunks run, and why, for the sweep's first line.
+
+    By default a pool of one forked process per core (this process alone on one core or where
+    ``fork`` is not the platform's way): the fastest way measured on one machine. On 2 cores
+    here, 1000 members: the pool 0.6 x one process, a local Dask cluster of 2 workers 1.24 x
+    (its start and stop, about 1.4 s, and 1.47 x the chunks' CPU on its workers);
+    ``bench/bench_sweep_default.py`` measures them side by side."""
     if no_cluster or workers == 0:
-        return 0, "in this process (asked)"
+        return Choice(0, 0, "in this process (asked)")
     if workers is not None:
-        return workers, f"on a local Dask cluster of {workers} workers (asked)"
+        return Choice(workers, 0, f"on a local Dask cluster of {workers} workers (asked)")
     if cluster:
-        return 0, f"on the Dask scheduler at {cluster} (asked)"
-    return 0, (
-        "in this process (the default: the fastest way measured on one machine; --workers N for a "
-        "local Dask cluster, --cluster ADDRESS for a scheduler)"
-    )
+        return Choice(0, 0, f"on the Dask scheduler at {cluster} (asked)")
+    n = cores()
+    if n > 1 and sys.platform.startswith("linux"):
+        return Choice(
+            0,
+            n,
+            f"in a pool of {n} processes of this machine (the default: the fastest way measured on one "
+            "machine; --workers 0 for this process alone, --workers N for a local Dask cluster, "
+            "--cluster ADDRESS for a scheduler)",
+        )
+    return Choice(0, 0, "in this process (the default on one core; --cluster ADDRESS for a scheduler)")
 
 
 def cores() -> int:
@@ -60,6 +80,42 @@ def serial_results(job: sw.SweepJob, todo: Sequence[sw.Chunk]) -> Iterator[sw.Ch
     """The chunks one after the other in this process."""
     for chunk in todo:
         yield sw.run_chunk(job, chunk)
+
+
+class ProcessPool:
+    """The chunks on ``workers`` processes forked from this one (concurrent.futures): no
+    scheduler, no nannies, nothing imported again; at most ``window`` chunks a worker in flight,
+    yielded as they complete. Forked before any thread of this process starts (the pool's
+    processes start at its first task, its manager thread after them)."""
+
+    def __init__(self, workers: int, window: int = 2) -> None:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        self.workers, self.window = workers, window
+        self.pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("fork"))
+
+    def describe(self) -> str:
+        return f"a pool of {self.workers} processes"
+
+    def results(self, job: sw.SweepJob, todo: Sequence[sw.Chunk]) -> Iterator[sw.ChunkResult]:
+        from concurrent.futures import FIRST_COMPLETED, wait
+
+        pending = iter(todo)
+        running = {
+            self.pool.submit(sw.run_chunk, job, c)
+            for c in itertools.islice(pending, self.window * self.workers)
+        }
+        while running:
+            finished, running = wait(running, return_when=FIRST_COMPLETED)
+            for future in finished:
+                chunk = next(pending, None)
+                if chunk is not None:
+                    running.add(self.pool.submit(sw.run_chunk, job, chunk))
+                yield future.result()  # a task's exception is raised here
+
+    def close(self) -> None:
+        self.pool.shutdown(wait=True, cancel_futures=True)
 
 
 class DaskExecutor:
@@ -145,12 +201,14 @@ def run(
     max_chunks: int | None = None,
     progress: bool | None = None,
     log: Any = None,
-    executor: DaskExecutor | None = None,
+    executor: DaskExecutor | ProcessPool | None = None,
+    pool: int = 0,
 ) -> dict[str, Any]:
     """Compute the chunks of ``controllers`` that are not in ``out`` yet and write them there.
 
-    ``executor``: a started :class:`DaskExecutor` to use (and leave open); else one is started
-    for ``workers`` / ``cluster`` (none for ``workers`` 0 without ``cluster``) and closed.
+    ``executor``: a started :class:`DaskExecutor` or :class:`ProcessPool` to use (and leave
+    open); else one is started for ``workers`` / ``cluster`` (Dask), or ``pool`` (a pool of
+    forked processes), and closed; none of them: this process.
     Returns the run's statistics: chunks planned / on disk before / computed, and where the
     workers' and the client's time went (``wall_s``, ``write_s``, per-chunk sums).
     """
@@ -175,6 +233,8 @@ def run(
     try:
         if executor is None and todo and (cluster or workers > 0):
             executor = DaskExecutor(workers, cluster)
+        elif executor is None and todo and pool > 1:
+            executor = ProcessPool(pool)
         if executor is not None:
             stats["executor"] = executor.describe()
         if log is not None:
