@@ -112,6 +112,31 @@ class TaggedReader:
 
 
 @pytest.mark.ros
+def test_an_rcl_whose_message_info_layout_differs_is_refused_loudly(
+    ros_domain: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The binding (nodes/rcl_take.py) is the one place that knows rmw_message_info_t: its first
+    take compares the GID's implementation identifier with rmw's own, so structs that do not fit
+    this rmw raise instead of handing on garbage GIDs. Here rmw's identifier is made another
+    address, as a different layout would read one; with the real one, the test below takes
+    hundreds of messages through the same check."""
+    from egeso_smc_ros.nodes import rcl_take
+
+    rig = TaggedReader("/layout/command")
+    try:
+        publisher = rig.publisher(rig.node("talker"))
+        rig.spin_until(lambda: rig.tagged.subscription.get_publisher_count() >= 1, "publisher discovered")
+        real = rcl_take._bindings().rmw_identifier()
+        monkeypatch.setattr(rcl_take._bindings(), "rmw_identifier", lambda: real + 8)
+        rig.tagged._take._checked = False  # as at the first take
+        with pytest.raises(rcl_take.BindingMismatch, match="differs from the Jazzy layout"):
+            rig.send(publisher, "/talker", 1.0)
+            rig.spin_until(lambda: False, "the mismatch")
+    finally:
+        rig.close()
+
+
+@pytest.mark.ros
 def test_each_message_comes_with_the_gid_the_graph_lists_for_its_publisher(ros_domain: int) -> None:
     rig = TaggedReader("/arm/command")
     try:

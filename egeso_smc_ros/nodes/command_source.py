@@ -6,7 +6,9 @@ drive the motor, sample by sample. The hardware bridge and the plant simulator t
 its publisher GID. Every other publisher's commands are refused and counted; the node names it
 (from the ROS graph) in its log and on /diagnostics.
 
-Why this module takes messages through rcl itself: rclpy 7.1.6 (Jazzy) gives a subscription
+Three layers: the policy (:mod:`.command_policy`, pure), this module (the node side: the tagged
+subscription and the gate), and the rcl binding (:mod:`.rcl_take`, the only one that knows rcl's
+structs). Why the messages are taken through rcl itself: rclpy 7.1.6 (Jazzy) gives a subscription
 callback no publisher GID (its MessageInfo has timestamps and sequence numbers only; ros2/rclpy
 issue 1465), and the EventsExecutor gives no message info at all. :class:`SourceTaggedSubscription`
 therefore holds two subscriptions on the topic: an rcl subscription no executor knows of, taken
@@ -19,15 +21,10 @@ lists for the publisher (``get_publishers_info_by_topic``), so the two can be ma
 
 from __future__ import annotations
 
-import ctypes
 import math
-import os
-import sys
 import time
 from collections import OrderedDict
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from enum import Enum
 from typing import Any
 
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -35,9 +32,11 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.type_support import check_is_valid_msg_type
 
-#: Bytes of a GID that identify an endpoint (RMW_GID_STORAGE_SIZE in Jazzy).
-GID_SIZE = 16
-RCL_RET_OK = 0
+from .command_policy import Admission, CommandSource
+from .rcl_take import GID_SIZE, SerializedTake
+
+__all__ = ["Admission", "CommandGate", "CommandSource", "SourceTaggedSubscription", "publisher_names"]
+
 #: What the graph says for a node it has not yet matched to its endpoints.
 UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
 #: [s] how long a new publisher's announcement waits for the graph to know its node's name.
@@ -48,49 +47,6 @@ NAME_LOOKUP_PERIOD = 0.02
 DOORBELL_WAIT = 0.0005
 #: Messages remembered (by their bytes) so that the copy from the other path is dropped.
 DELIVERED_MEMORY = 256
-
-
-class Admission(Enum):
-    """What :meth:`CommandSource.admit` decided about one message."""
-
-    TAKEN = "taken"  # the first publisher since release: it is the source from now on
-    ACCEPTED = "accepted"  # from the source
-    REFUSED_NEW = "refused_new"  # another publisher, the first time it is seen
-    REFUSED = "refused"  # another publisher, seen before
-
-
-@dataclass
-class CommandSource:
-    """The one publisher whose commands count: the first seen since :meth:`release`.
-
-    Attributes
-    ----------
-    owner
-        GID of the accepted publisher, or None before the first command.
-    refused
-        Commands refused so far, by publisher GID (kept across releases: the run's account).
-    """
-
-    owner: bytes | None = None
-    refused: dict[bytes, int] = field(default_factory=dict)
-
-    def admit(self, gid: bytes) -> Admission:
-        if self.owner is None:
-            self.owner = gid
-            return Admission.TAKEN
-        if gid == self.owner:
-            return Admission.ACCEPTED
-        first = gid not in self.refused
-        self.refused[gid] = self.refused.get(gid, 0) + 1
-        return Admission.REFUSED_NEW if first else Admission.REFUSED
-
-    def release(self) -> None:
-        """Let the next publisher seen take over."""
-        self.owner = None
-
-    @property
-    def refused_total(self) -> int:
-        return sum(self.refused.values())
 
 
 def publisher_gids(node: Node, topic: str) -> set[bytes]:
@@ -109,96 +65,6 @@ def publisher_names(node: Node, topic: str) -> dict[bytes, str]:
         namespace = info.node_namespace.rstrip("/")
         names[bytes(info.endpoint_gid[:GID_SIZE])] = f"{namespace}/{info.node_name}"
     return names
-
-
-# ---------------------------------------------------------------- rcl through ctypes
-class _Allocator(ctypes.Structure):
-    _fields_ = [
-        ("allocate", ctypes.c_void_p),
-        ("deallocate", ctypes.c_void_p),
-        ("reallocate", ctypes.c_void_p),
-        ("zero_allocate", ctypes.c_void_p),
-        ("state", ctypes.c_void_p),
-    ]
-
-
-class _SerializedMessage(ctypes.Structure):
-    """rcutils_uint8_array_t (rmw_serialized_message_t)."""
-
-    _fields_ = [
-        ("buffer", ctypes.POINTER(ctypes.c_uint8)),
-        ("buffer_length", ctypes.c_size_t),
-        ("buffer_capacity", ctypes.c_size_t),
-        ("allocator", _Allocator),
-    ]
-
-
-class _Gid(ctypes.Structure):
-    _fields_ = [("implementation_identifier", ctypes.c_char_p), ("data", ctypes.c_uint8 * GID_SIZE)]
-
-
-class _MessageInfo(ctypes.Structure):
-    """rmw_message_info_t of Jazzy."""
-
-    _fields_ = [
-        ("source_timestamp", ctypes.c_int64),
-        ("received_timestamp", ctypes.c_int64),
-        ("publication_sequence_number", ctypes.c_uint64),
-        ("reception_sequence_number", ctypes.c_uint64),
-        ("publisher_gid", _Gid),
-        ("from_intra_process", ctypes.c_bool),
-    ]
-
-
-class _Rcl:
-    """The three C functions needed, from the rcl and rcutils rclpy itself loaded."""
-
-    def __init__(self) -> None:
-        rcl = _load("rcl")
-        rcutils = _load("rcutils")
-        self.take = rcl.rcl_take_serialized_message
-        self.take.argtypes = [
-            ctypes.c_void_p,
-            ctypes.POINTER(_SerializedMessage),
-            ctypes.POINTER(_MessageInfo),
-            ctypes.c_void_p,
-        ]
-        self.take.restype = ctypes.c_int
-        rcutils.rcutils_get_default_allocator.restype = _Allocator
-        self.default_allocator = rcutils.rcutils_get_default_allocator
-        self.array_init = rcutils.rcutils_uint8_array_init
-        self.array_init.argtypes = [
-            ctypes.POINTER(_SerializedMessage),
-            ctypes.c_size_t,
-            ctypes.POINTER(_Allocator),
-        ]
-        self.array_fini = rcutils.rcutils_uint8_array_fini
-        self.array_fini.argtypes = [ctypes.POINTER(_SerializedMessage)]
-
-
-def _load(name: str) -> ctypes.CDLL:
-    """lib<name>.so as the process already has it (rclpy loaded it), else from the ROS lib dirs."""
-    try:
-        return ctypes.CDLL(f"lib{name}.so", mode=os.RTLD_NOLOAD)
-    except OSError:
-        pass
-    dirs = [os.path.join(sys.prefix, "lib")]
-    dirs += [os.path.join(p, "lib") for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
-    for folder in dirs:
-        path = os.path.join(folder, f"lib{name}.so")
-        if os.path.exists(path):
-            return ctypes.CDLL(path)
-    return ctypes.CDLL(f"lib{name}.so")
-
-
-_rcl: _Rcl | None = None
-
-
-def _bindings() -> _Rcl:
-    global _rcl
-    if _rcl is None:
-        _rcl = _Rcl()
-    return _rcl
 
 
 class SourceTaggedSubscription:
@@ -228,17 +94,11 @@ class SourceTaggedSubscription:
         qos: QoSProfile,
         capacity: int = 512,
     ) -> None:
-        self._c = _bindings()
         self.callback = callback
         check_is_valid_msg_type(msg_type)  # imports the type support
         with node.handle:
             self._tagged = _rclpy.Subscription(node.handle, msg_type, topic, qos.get_c_qos_profile())
-        self._pointer = self._tagged.pointer
-        self._buffer = _SerializedMessage()
-        allocator = self._c.default_allocator()
-        if self._c.array_init(ctypes.byref(self._buffer), capacity, ctypes.byref(allocator)) != RCL_RET_OK:
-            raise MemoryError("cannot allocate the serialized-message buffer")
-        self._info = _MessageInfo()
+        self._take = SerializedTake(self._tagged.pointer, capacity)
         #: Messages the doorbell announced that the tagged subscription did not yet hold.
         self.owed = 0
         #: Doorbells that found nothing to take (the message was taken at a later poll).
@@ -290,12 +150,9 @@ class SourceTaggedSubscription:
         """Hand every message the tagged subscription holds to the callback (those the doorbell
         did not already hand on); how many were taken."""
         taken = 0
-        while self._pointer is not None:
-            if self._c.take(self._pointer, ctypes.byref(self._buffer), ctypes.byref(self._info), None):
-                break  # RCL_RET_SUBSCRIPTION_TAKE_FAILED: nothing (more) there
+        while (message := self._take.take()) is not None:
             taken += 1
-            data = ctypes.string_at(self._buffer.buffer, self._buffer.buffer_length)
-            gid = bytes(self._info.publisher_gid.data)
+            data, gid = message
             if gid != self.sole:
                 self._verified = False
             elif not self._verified:
@@ -306,11 +163,10 @@ class SourceTaggedSubscription:
         return taken
 
     def destroy(self) -> None:
-        if self._pointer is None:
+        if self._take.pointer is None:
             return
-        self._pointer = None
+        self._take.close()
         self._tagged.destroy_when_not_in_use()
-        self._c.array_fini(ctypes.byref(self._buffer))
 
 
 class CommandGate:
