@@ -195,3 +195,45 @@ def test_late_recorder_still_gets_every_sample_of_every_topic(ros_domain: int, t
         assert topic in stamps, sorted(stamps)
         got = sorted(stamps[topic])
         assert got == samples, f"{topic}: {len(got)} of {len(samples)}, first {got[:2]}"
+
+
+def test_a_recorder_in_the_loop_process_takes_the_bytes_directly_and_writes_the_bag_a_dds_recorder_writes(
+    ros_domain: int, tmp_path: Path
+) -> None:
+    """Recording in the process it runs in (nodes/recorded.py): the recorder composed with the
+    loop takes the recorded topics from its publishers without DDS; a second recorder in its own
+    process records over DDS. Truth: that second bag (the DDS path, message by message), and the
+    core's run."""
+    here, dds = tmp_path / "here", tmp_path / "dds"
+    args = ["--params-file", str(SLFM_PARAMS), "-p", "duration:=1.0", "-p", "exit_when_finished:=true"]
+    args += ["-p", "required_recorders:=2"]  # both recorders, before the first sample
+    with Processes(tmp_path) as procs:
+        procs.start_node("recorder", ["-r", "__node:=recorder_dds", "-p", f"output:={dds}"])
+        composed(procs, (*LOOP, "recorder"), [*args, "-p", f"recorder:output:={here}"])
+        code, elapsed = procs.wait("composed", 60.0)
+        assert code == 0, f"status {code} after {elapsed:.1f} s:\n{procs.log('composed')}"
+        procs.signal("recorder", signal.SIGINT)
+        assert procs.wait("recorder", 10.0)[0] == 0, procs.log("recorder")
+    bags = {name: read_bag(path) for name, path in (("here", here), ("dds", dds))}
+    loop_topics = ("/measurement", "/estimate", "/command", "/controller_state", "/setpoint")
+    loop_topics += ("/disturbance", "/joint_states", "/ground_truth", "/clock")
+    log = procs.log("composed")
+    taken = log.split("taken in this process: ", 1)[1].splitlines()[0]
+    assert set(taken.split(", ")) == set(loop_topics), taken
+    assert "taken in this process" not in procs.log("recorder")  # the other one: over DDS
+    for topic in loop_topics:
+        ours = [content(m) for m in bags["here"].messages(topic)]
+        theirs = [content(m) for m in bags["dds"].messages(topic)]
+        assert len(ours) == 1001 and ours == theirs, (topic, len(ours), len(theirs))
+    from egeso_smc_ros.runs.analysis import analyze_bag
+
+    analysed, ref = analyze_bag(here).run, core_sampled("slfm", "proposed", 1.0)
+    np.testing.assert_array_equal(analysed.t, ref.t)
+    np.testing.assert_allclose(analysed.x, ref.x, rtol=0, atol=TOL)
+
+
+def content(message: object) -> tuple[object, ...]:
+    """A recorded message's stamp and values (a JointState's names and arrays; a Clock's stamp)."""
+    msg = message.msg  # type: ignore[attr-defined]
+    fields = ("name", "position", "velocity", "effort")
+    return (message.stamp_ns, *(tuple(getattr(msg, f, ())) for f in fields))  # type: ignore[attr-defined]

@@ -27,12 +27,7 @@ from ..core.plant import default_output_joint
 from ..core.sampled import SampledController, elapsed_since, period_ns, stamp_seconds
 from ..core.scenario import build_controller, tuned_spec
 from .diagnostics import ERROR, OK, Diagnostics, SampleStats, ThrottledLog, create_report_timer
-from .messages import (
-    JointReader,
-    JointStateMessage,
-    RecordedPublisher,
-    published_counts,
-)
+from .messages import JointReader, JointStateMessage
 from .parameters import (
     LOCKSTEP,
     check_float,
@@ -43,6 +38,7 @@ from .parameters import (
 )
 from .qos import loop_subscription_qos
 from .realtime import declare_realtime_parameters
+from .recorded import RecordedPublisher, published_counts
 from .runner import run_node
 
 #: Tuning gains that may be changed at run time, with their ranges.

@@ -72,17 +72,11 @@ from ..core.sampled import NANOSECONDS
 from .command_source import CommandGate
 from .diagnostics import ERROR, OK, WARN, Diagnostics, ThrottledLog
 from .lifecycle import refuse_unavailable_transitions
-from .messages import (
-    JointReader,
-    JointStateMessage,
-    RecordedPublisher,
-    published_counts,
-    stamp_ns,
-    steady_clock,
-)
+from .messages import JointReader, JointStateMessage, stamp_ns, steady_clock
 from .parameters import LOCKSTEP, TIMING_MODES, declare_bool, declare_float, declare_int, declare_string
 from .qos import loop_qos, loop_subscription_qos
 from .realtime import declare_realtime_parameters
+from .recorded import RecordedPublisher, published_counts
 from .runner import run_node
 
 #: Where measurement's effort (the voltage applied over the last period) comes from.

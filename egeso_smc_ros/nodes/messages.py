@@ -19,17 +19,14 @@ import math
 import struct
 from array import array
 from collections.abc import Iterable, Sequence
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 from builtin_interfaces.msg import Time
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
-from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 from ..core.sampled import NANOSECONDS
-from .qos import recorded_qos
 
 
 def stamp_ns(stamp: Time) -> int:
@@ -290,28 +287,3 @@ class JointReader:
     def read_one(self, msg: JointState | JointSample, field: str, require_finite: bool = True) -> float:
         """The value of the first name (the usual one-joint topic)."""
         return self.read(msg, field, require_finite)[0]
-
-
-class RecordedPublisher:
-    """A JointState (or other) publisher with :func:`~.qos.recorded_qos` that counts what it sent.
-
-    The counts go to /diagnostics (``published <topic>``) so that a bag can be checked for loss
-    against the publishers' own word.
-    """
-
-    def __init__(self, node: Node, msg_type: Any, topic: str, qos: QoSProfile | None = None) -> None:
-        self.publisher = node.create_publisher(msg_type, topic, qos or recorded_qos())
-        self.topic = topic
-        self.count = 0
-
-    def publish(self, msg: Any) -> None:
-        self.publisher.publish(msg)
-        self.count += 1
-
-    def get_subscription_count(self) -> int:
-        return self.publisher.get_subscription_count()
-
-
-def published_counts(*publishers: RecordedPublisher) -> dict[str, int]:
-    """Diagnostic values ``published <topic>`` of the given publishers."""
-    return {f"published {p.topic}": p.count for p in publishers}

@@ -19,15 +19,11 @@ from ..core.observer import estimate_names
 from ..core.plant import default_output_joint
 from ..core.sampled import SampledObserver, elapsed_since, period_ns
 from .diagnostics import OK, WARN, Diagnostics, SampleStats, ThrottledLog, create_report_timer
-from .messages import (
-    JointReader,
-    JointStateMessage,
-    RecordedPublisher,
-    published_counts,
-)
+from .messages import JointReader, JointStateMessage
 from .parameters import LOCKSTEP, declare_float, declare_loop_parameters, declare_string
 from .qos import loop_subscription_qos
 from .realtime import declare_realtime_parameters
+from .recorded import RecordedPublisher, published_counts
 from .runner import run_node
 
 

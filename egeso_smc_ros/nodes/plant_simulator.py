@@ -39,14 +39,7 @@ from .diagnostics import (
     ThrottledLog,
     create_report_timer,
 )
-from .messages import (
-    JointReader,
-    JointStateMessage,
-    RecordedPublisher,
-    encode_clock,
-    published_counts,
-    steady_clock,
-)
+from .messages import JointReader, JointStateMessage, encode_clock, steady_clock
 from .parameters import (
     LOCKSTEP,
     declare_bool,
@@ -57,6 +50,7 @@ from .parameters import (
 )
 from .qos import loop_subscription_qos
 from .realtime import declare_realtime_parameters
+from .recorded import RecordedPublisher, published_counts
 from .runner import run_node
 
 

@@ -28,10 +28,12 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ..runs.bag import DEFAULT_TOPICS, STORAGES, BagWriter, rosbags_qos
+from .command_source import UNKNOWN_NODE
 from .diagnostics import ERROR, OK, Diagnostics, create_report_timer
 from .messages import steady_clock
 from .parameters import declare_bool, declare_float, declare_string
 from .qos import RECORDER_LAG
+from .recorded import RecordedPublisher, Tap, local_publishers
 from .runner import run_node
 
 
@@ -71,6 +73,14 @@ class Recorder(Node):
         self.finish_timeout = declare_float(
             self, "finish_timeout", 5.0, 0.1, 600, "on SIGINT/SIGTERM: take pending messages for at most [s]"
         )
+        self.intra_process = declare_bool(
+            self,
+            "intra_process",
+            True,
+            "take a topic from its publishers in this process directly (no DDS round trip) when"
+            " every publisher of it is in this process",
+        )
+        self.tapped: dict[str, list[tuple[RecordedPublisher, Tap]]] = {}
         self.topic_wait = declare_float(
             self,
             "topic_wait",
@@ -140,7 +150,22 @@ class Recorder(Node):
         """A publisher that appears later with another type than the recorded one: said once
         (its messages cannot be in the bag under the recorded definition)."""
         for topic in self.subscribed:
-            types = sorted({info.topic_type for info in self.get_publishers_info_by_topic(topic)})
+            infos = self.get_publishers_info_by_topic(topic)
+            if topic in self.tapped and topic not in self.conflicts:
+                ours = {p.node_name for p, _ in self.tapped[topic]}
+                others = sorted(
+                    name
+                    for i in infos
+                    if (name := f"{i.node_namespace.rstrip('/')}/{i.node_name}") not in ours
+                    and UNKNOWN_NODE not in i.node_name
+                )
+                if others:
+                    self.conflicts[topic] = (
+                        f"taken from this process: {', '.join(others)} not recorded"
+                        " (intra_process: false records every publisher)"
+                    )
+                    self.get_logger().error(f"{topic}: {self.conflicts[topic]}")
+            types = sorted({info.topic_type for info in infos})
             if len(types) > 1 and topic not in self.conflicts:
                 recorded = self.writer.topic_types[topic]
                 self.conflicts[topic] = f"publishers disagree on the type: {types}; recording {recorded} only"
@@ -177,14 +202,43 @@ class Recorder(Node):
             )
             for i in infos
         ]
+        local = self.local_source(topic, infos)
+        if local is None and self.intra_process and any(UNKNOWN_NODE in i.node_name for i in infos):
+            return None  # which node publishes is not known yet: decide at the next look
         self.writer.add_topic(topic, msgtype, offered)
-        self.create_subscription(msg_class, topic, self._writer_of(topic), qos, raw=True)
+        if local:
+            tap = self._tap_of(topic)
+            self.tapped[topic] = [(publisher, tap) for publisher in local]
+            for publisher in local:
+                publisher.attach(tap)
+        else:
+            self.create_subscription(msg_class, topic, self._writer_of(topic), qos, raw=True)
         self.subscribed.add(topic)
         return None
+
+    def local_source(self, topic: str, infos: list[Any]) -> list[RecordedPublisher] | None:
+        """This process's publishers of ``topic`` if every publisher the graph lists is one of
+        them (then the recorder takes the bytes from them directly), else None."""
+        if not self.intra_process:
+            return None
+        local = local_publishers(topic)
+        names = {p.node_name for p in local}
+        listed = [f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos]
+        if not local or len(listed) != len(local) or any(n not in names for n in listed):
+            return None
+        return local
 
     def refuse(self, topic: str, reason: str) -> None:
         self.refused[topic] = reason
         self.get_logger().error(f"not recording {topic}: {reason}")
+
+    def _tap_of(self, topic: str) -> Tap:
+        write = self.writer.write
+
+        def on_message(data: bytes, log_time_ns: int) -> None:
+            write(topic, log_time_ns, data)
+
+        return on_message
 
     def _writer_of(self, topic: str) -> Any:
         write = self.writer.write
@@ -206,6 +260,7 @@ class Recorder(Node):
             parts.append(f"waiting for publishers of {', '.join(waiting)}")
         values: dict[str, Any] = {"bag": str(self.writer.path), "storage": self.writer.storage}
         values.update({f"recorded {t}": n for t, n in self.writer.counts.items()})
+        values["taken in this process"] = ", ".join(sorted(self.tapped))  # intra_process
         self.diagnostics.publish(level, "; ".join(parts) or "recording", values)
 
     def drain(self, executor: Executor) -> None:
@@ -220,10 +275,14 @@ class Recorder(Node):
         self.close()
 
     def close(self) -> None:
+        for taps in self.tapped.values():
+            for publisher, tap in taps:
+                publisher.detach(tap)
         if not self.writer.closed:
             self.writer.close()
             counts = ", ".join(f"{t} {n}" for t, n in self.writer.counts.items())
-            self.get_logger().info(f"closed {self.writer.path}: {counts}")
+            here = f"; taken in this process: {', '.join(sorted(self.tapped))}" if self.tapped else ""
+            self.get_logger().info(f"closed {self.writer.path}: {counts}{here}")
 
 
 def main(args: list[str] | None = None) -> int:

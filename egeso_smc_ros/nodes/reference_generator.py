@@ -24,10 +24,11 @@ from ..core.plant import default_output_joint
 from ..core.profiles import Profile, profile_from_dict
 from ..core.sampled import stamp_seconds
 from .diagnostics import OK, Diagnostics, create_report_timer
-from .messages import JointStateMessage, RecordedPublisher, decode_clock, published_counts, steady_clock
+from .messages import JointStateMessage, decode_clock, steady_clock
 from .parameters import LOCKSTEP, declare_float, declare_loop_parameters, declare_string
 from .qos import CLOCK_QOS
 from .realtime import declare_realtime_parameters
+from .recorded import RecordedPublisher, published_counts
 from .runner import run_node
 
 

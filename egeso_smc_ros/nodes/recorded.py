@@ -1,0 +1,75 @@
+"""Publishers of the recorded topics, and recording in the process they run in.
+
+:class:`RecordedPublisher` publishes with :func:`~.qos.recorded_qos` and counts what it sent (the
+counts go to /diagnostics as ``published <topic>``, so a bag can be checked against the
+publishers' own word). A recorder in the same process takes the serialized bytes from it
+directly (:meth:`RecordedPublisher.attach`), as rclcpp's intra-process delivery does, instead of
+over DDS: no DDS round trip, no executor dispatch for the nine recorded topics of a sample.
+Other subscribers still get every message over DDS, and the bag is the same rosbag2 bag. A
+recorder attaching late gets the publisher's last :data:`~.qos.RECORDER_LAG` messages first, as
+a late DDS reader gets the transient-local history.
+"""
+
+from __future__ import annotations
+
+import time
+import weakref
+from collections import deque
+from collections.abc import Callable
+from typing import Any
+
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+
+from .qos import RECORDER_LAG, recorded_qos
+
+#: A recorder's callback for one topic: (serialized bytes, log time [ns]).
+Tap = Callable[[bytes, int], None]
+#: This process's recorded publishers by resolved topic name.
+_LOCAL: dict[str, weakref.WeakSet[RecordedPublisher]] = {}
+
+
+class RecordedPublisher:
+    """A publisher of a recorded topic (serialized messages, or message objects) that counts."""
+
+    def __init__(self, node: Node, msg_type: Any, topic: str, qos: QoSProfile | None = None) -> None:
+        self.publisher = node.create_publisher(msg_type, topic, qos or recorded_qos())
+        self.topic = topic
+        self.node_name = node.get_fully_qualified_name()
+        self.count = 0
+        self.taps: list[Tap] = []
+        self.history: deque[tuple[bytes, int]] = deque(maxlen=RECORDER_LAG)
+        _LOCAL.setdefault(self.publisher.topic_name, weakref.WeakSet()).add(self)
+
+    def publish(self, msg: Any) -> None:
+        self.publisher.publish(msg)
+        self.count += 1
+        if type(msg) is bytes:
+            stamp = time.time_ns()
+            self.history.append((msg, stamp))
+            for tap in self.taps:
+                tap(msg, stamp)
+
+    def attach(self, tap: Tap) -> None:
+        """Hand every serialized message to ``tap`` from now on, after the ones kept so far."""
+        for msg, stamp in self.history:
+            tap(msg, stamp)
+        self.taps.append(tap)
+
+    def detach(self, tap: Tap) -> None:
+        if tap in self.taps:
+            self.taps.remove(tap)
+
+    def get_subscription_count(self) -> int:
+        """Subscriptions over DDS plus recorders attached in this process."""
+        return self.publisher.get_subscription_count() + len(self.taps)
+
+
+def local_publishers(topic: str) -> list[RecordedPublisher]:
+    """This process's recorded publishers of ``topic`` (a resolved name)."""
+    return list(_LOCAL.get(topic, ()))
+
+
+def published_counts(*publishers: RecordedPublisher) -> dict[str, int]:
+    """Diagnostic values ``published <topic>`` of the given publishers."""
+    return {f"published {p.topic}": p.count for p in publishers}
