@@ -282,3 +282,19 @@ def test_ros2_security_generates_every_enclave_of_the_installed_policy(cli: Ros2
         files = {p.name for p in folder.iterdir()} if folder.is_dir() else set()
         wanted = {"cert.pem", "key.pem", "permissions.p7s", "governance.p7s", "identity_ca.cert.pem"}
         assert wanted <= files, (enclave, sorted(files), out.stdout[-2000:], out.stderr[-2000:])
+
+
+def test_ros2_launch_asking_for_a_missing_robot_state_publisher_fails_at_once_in_one_line(
+    cli: Ros2Cli, tmp_path: Path
+) -> None:
+    """Where robot_state_publisher is installed (a full ROS), the launch starts it; where it is not
+    (the kit), the launch must end before any node starts, saying what to install."""
+    installed = cli.run("pkg", "prefix", "robot_state_publisher").returncode == 0
+    if installed:
+        pytest.skip("robot_state_publisher is installed here: nothing is missing")
+    proc = cli.start(*LAUNCH, "robot_state_publisher:=true", "duration:=1.0", log=tmp_path / "rsp.log")
+    code = proc.wait(timeout=60)
+    out = (tmp_path / "rsp.log").read_text(errors="replace")
+    assert code != 0, out
+    assert "the package robot_state_publisher is not installed: install it" in out, out
+    assert "process started" not in out, out  # nothing was started
