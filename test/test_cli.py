@@ -104,14 +104,21 @@ def test_ros2_launch_ends_by_itself_with_a_complete_bag_and_no_fault(
 ) -> None:
     bag = tmp_path / "bag"
     args = [f"timing:={timing}", f"composed:={composed}", f"duration:={DURATION}", f"bag:={bag}"]
-    launch(cli, tmp_path, "launch", *args)
+    log = launch(cli, tmp_path, "launch", *args)
     contents = read_bag(bag)
     n = samples_of("slfm", DURATION)
     simulator = last_status(contents, "plant_simulator")
     assert simulator["finished"] == "True", simulator
     if timing == "lockstep":
-        counts = {topic: len(contents.messages(topic)) for topic in PER_SAMPLE}
+        # Every sample once; a sample the simulator sent again (its lockstep watchdog: no
+        # command after 1 s, e.g. a controller that matched the observer late) is in twice.
+        resent = log.count("re-sending the sample")
+        counts = {topic: len({m.stamp_ns for m in contents.messages(topic)}) for topic in PER_SAMPLE}
         assert counts == dict.fromkeys(PER_SAMPLE, n), counts
+        assert len(contents.messages("measurement")) <= n + resent, (
+            len(contents.messages("measurement")),
+            resent,
+        )
         missed = 0
     else:
         # Real time on a busy machine may miss periods (the plant integrates through them and
@@ -146,7 +153,7 @@ def test_ros2_launch_ends_by_itself_with_a_complete_bag_and_no_fault(
         np.testing.assert_array_equal(analysed.run.t, ref.t)
         np.testing.assert_allclose(analysed.run.x, ref.x, rtol=0, atol=TOL)
         np.testing.assert_allclose(analysed.run.u, ref.u, rtol=0, atol=TOL)
-        assert len(contents.messages("/clock")) == n
+        assert len({m.stamp_ns for m in contents.messages("/clock")}) == n
 
 
 def test_two_namespaced_arms_through_the_launch_file_each_run_their_own_core_loop(
