@@ -172,7 +172,7 @@ def test_two_namespaced_arms_through_the_launch_file_each_run_their_own_core_loo
     for arm, controller in arms.items():
         contents = read_bag(tmp_path / arm)
         assert "/clock" not in contents.topics, sorted(contents.topics)
-        assert len(contents.topics[f"/{arm}/clock"]) == n
+        assert len({m.stamp_ns for m in contents.topics[f"/{arm}/clock"]}) == n  # once each (a re-send twice)
         analysed = analyze_bag(tmp_path / arm)
         assert analysed.controller == controller
         ref = core_sampled("slfm", controller, DURATION)
