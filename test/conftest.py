@@ -2,10 +2,17 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 from collections.abc import Iterator
 
 import pytest
+
+_HELD = contextlib.ExitStack()
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    _HELD.close()
 
 
 @pytest.fixture(scope="module")
@@ -17,14 +24,17 @@ def ros_domain() -> Iterator[int]:
     """
     domain_coordinator = pytest.importorskip("domain_coordinator")
     saved = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
-    with domain_coordinator.domain_id() as domain:
-        os.environ["ROS_DOMAIN_ID"] = str(domain)
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-        try:
-            yield domain
-        finally:
-            for key, value in saved.items():
-                if value is None:
-                    os.environ.pop(key, None)
-                else:
-                    os.environ[key] = value
+    # Held until the session ends, so that no later module gets this id again: a process an
+    # earlier module left behind (seen: a bridge forwarding another test's commands) cannot
+    # reach a later module's nodes.
+    domain = _HELD.enter_context(domain_coordinator.domain_id())
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    try:
+        yield domain
+    finally:
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
