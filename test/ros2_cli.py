@@ -154,27 +154,12 @@ class Ros2Processes(Processes):
     fake driver with the kit's Python), each in a process group of its own; SIGINT and SIGKILL go
     to the group, as Ctrl-C does."""
 
+    new_session = True
+
     def __init__(self, folder: Path, cli: Ros2Cli) -> None:
         super().__init__(folder)
         self.env = cli.environment()
         self.cli = cli
-
-    def start(self, name: str, command: Sequence[str], log: Path | None = None) -> subprocess.Popen[bytes]:
-        runs = self.logs.setdefault(name, [])
-        log = log or self.folder / f"{name}.{len(runs)}.log"
-        runs.append(log)
-        with open(log, "wb") as out:
-            proc = subprocess.Popen(
-                list(command),
-                stdout=out,
-                stderr=subprocess.STDOUT,
-                cwd=ROOT,
-                env=self.env,
-                start_new_session=True,
-            )
-        self.procs[name] = proc
-        self.every.append(proc)
-        return proc
 
     def start_node(
         self, node: str, ros_args: Sequence[str] = (), name: str | None = None
@@ -185,32 +170,9 @@ class Ros2Processes(Processes):
             command = ["ros2", "run", PACKAGE, node]
         return self.start(name or node, [*command, "--ros-args", *ros_args])
 
-    def stop(self, grace: float = 10.0) -> dict[str, int | None]:
-        for proc in self.every:
-            if proc.poll() is None:
-                _signal_group(proc, signal.SIGINT)
-        end = time.monotonic() + grace
-        codes: dict[str, int | None] = {}
-        for name, proc in self.procs.items():
-            try:
-                codes[name] = proc.wait(timeout=max(0.1, end - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                codes[name] = None
-        self.kill_all()
-        return codes
-
-    def kill_all(self) -> None:
-        for proc in self.every:
-            _signal_group(proc, signal.SIGKILL)
-        for proc in self.every:
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                pass
-
-
-def _signal_group(proc: subprocess.Popen[Any], sig: int) -> None:
-    try:
-        os.killpg(proc.pid, sig)
-    except ProcessLookupError:
-        pass  # the group is gone
+    def signal_process(self, proc: subprocess.Popen[Any], sig: int) -> None:
+        """``sig`` to the process's group, whether its leader (``ros2 run``) still runs or not."""
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            pass  # the group is gone

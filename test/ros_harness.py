@@ -38,6 +38,9 @@ STOP_WITHIN = 2.0
 class Processes:
     """The processes of one test, by name; a name started again gets a new log file."""
 
+    #: Each process in a session (process group) of its own (as a terminal starts ``ros2 run``).
+    new_session = False
+
     def __init__(self, folder: Path) -> None:
         self.folder = folder
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
@@ -66,7 +69,12 @@ class Processes:
         runs.append(log)
         with open(log, "wb") as out:
             proc = subprocess.Popen(
-                list(command), stdout=out, stderr=subprocess.STDOUT, cwd=ROOT, env=self.env
+                list(command),
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                cwd=ROOT,
+                env=self.env,
+                start_new_session=self.new_session,
             )
         self.procs[name] = proc
         self.every.append(proc)
@@ -151,8 +159,7 @@ class Processes:
     def stop(self, grace: float = 10.0) -> dict[str, int | None]:
         """SIGINT what runs, SIGKILL what is left after ``grace`` s; the exit statuses by name."""
         for proc in self.every:
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
+            self.signal_process(proc, signal.SIGINT)
         end = time.monotonic() + grace
         codes: dict[str, int | None] = {}
         for name, proc in self.procs.items():
@@ -163,10 +170,14 @@ class Processes:
         self.kill_all()
         return codes
 
+    def signal_process(self, proc: subprocess.Popen[bytes], sig: int) -> None:
+        """``sig`` to one process still running (subclasses: to its process group)."""
+        if proc.poll() is None:
+            proc.send_signal(sig)
+
     def kill_all(self) -> None:
         for proc in self.every:
-            if proc.poll() is None:
-                proc.kill()
+            self.signal_process(proc, signal.SIGKILL)
         for proc in self.every:
             try:
                 proc.wait(timeout=10)
