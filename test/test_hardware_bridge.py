@@ -481,12 +481,19 @@ def rig(probe: Probe, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]
 VIEW_SLACK = 0.05
 
 
-def check_watchdog_bound(last_input: float, zero_at: float) -> str:
+#: How much later than the bridge the probe may see the same driver state: both subscribe to one
+#: publish, but the probe's spin is busy with its own 200 Hz commands (seen in CI: 5.1 ms).
+STATE_VIEW_LAG = 0.010
+
+
+def check_watchdog_bound(last_input: float, zero_at: float, input_lag: float = 0.0) -> str:
     """From the last input the probe saw leave (or arrive, for the driver's states) to 0 V at the
-    driver: not before the timeout — the bridge got that input no earlier — and within timeout
-    + 2 periods of the bridge's ticks, plus the deliveries the probe's view adds."""
+    driver: not before the timeout — the bridge got a command the probe sent no earlier, and a
+    driver state at most ``input_lag`` earlier than the probe — and within timeout + 2 periods of
+    the bridge's ticks, plus the deliveries the probe's view adds."""
     seen = zero_at - last_input
-    assert seen > TIMEOUT - 0.005, f"0 V {seen * 1e3:.1f} ms after the last input: before the timeout"
+    lower = TIMEOUT - 0.005 - input_lag
+    assert seen > lower, f"0 V {seen * 1e3:.1f} ms after the last input: before the timeout"
     assert seen <= TIMEOUT + 2 * PERIOD + VIEW_SLACK, f"0 V only {seen * 1e3:.1f} ms after the last input"
     return f"{seen * 1e3:.1f} ms (timeout {TIMEOUT * 1e3:.0f} ms + 2 periods + deliveries)"
 
@@ -555,7 +562,7 @@ def test_measurement_faults_latch_and_reset_only_when_clear(rig: Rig, fault: str
         zero_at = rig.first_forwarded(injected, dead)
         assert zero_at is not None
         last_state = max(w for w in rig.driver_state_walls if w <= zero_at[0])
-        print(f"\nmeasurement watchdog: 0 V {check_watchdog_bound(last_state, zero_at[0])}")
+        print(f"\nmeasurement watchdog: 0 V {check_watchdog_bound(last_state, zero_at[0], STATE_VIEW_LAG)}")
     rig.set_fault("none")
     cleared = time.monotonic()
     rig.probe.spin_for(0.3)
