@@ -251,3 +251,44 @@ def test_non_finite_initial_state_is_refused() -> None:
     loop.x0 = np.array([np.nan, 0.0])
     with pytest.raises(ConfigurationError, match="initial_state"):
         simulate(loop, 0.1, 1e-3)
+
+
+@pytest.mark.parametrize("substeps", [1, 3])
+def test_sampled_plant_linear_step_is_the_stage_wise_rk4(substeps: int) -> None:
+    """Without an internal term the plant steps by the RK4 polynomial (core/sampled.py): the same
+    numbers, to rounding, as the stage-wise integrators.rk4_step over the same substeps (a second
+    method), including a period of another length (a late real-time sample)."""
+    from egeso_smc_ros.core.sampled import SampledPlant
+
+    plant = load_scenario("slfm").plant
+    assert plant.internal.function == "none"
+    rng = np.random.default_rng(3)
+    fast = SampledPlant(plant, rng.normal(size=plant.n), substeps)
+    assert fast.linear
+    x = fast.x.copy()
+    for k in range(200):
+        u, w, dt = rng.normal(), rng.normal(), 1e-3 if k % 50 else 3e-3
+        h = dt / substeps
+        for _ in range(substeps):
+            x = rk4_step(lambda _t, xs, u=u, w=w: plant.derivative(xs, u, w), 0.0, x, h)
+        fast.step(u, w, dt)
+        np.testing.assert_allclose(fast.x, x, rtol=1e-12, atol=1e-12 * np.max(np.abs(x)))
+
+
+def test_rk4_linear_matrices_are_exp_to_fourth_order() -> None:
+    """M and N of one RK4 step against exp(hA) and integral_0^h exp(sA) ds (block expm): the
+    error shrinks by 2^5 when h halves (local error O(h^5))."""
+    from egeso_smc_ros.core.sampled import rk4_linear_matrices
+
+    A = load_scenario("slfm").plant.A
+    n = A.shape[0]
+
+    def errors(h: float) -> tuple[float, float]:
+        block = np.zeros((2 * n, 2 * n))
+        block[:n, :n], block[:n, n:] = A, np.eye(n)
+        E = scipy.linalg.expm(block * h)
+        M, N = rk4_linear_matrices(A, h)
+        return float(np.max(np.abs(M - E[:n, :n]))), float(np.max(np.abs(N - E[:n, n:])))
+
+    (m1, n1), (m2, n2) = errors(2e-3), errors(1e-3)
+    assert 25 < m1 / m2 < 40 and 25 < n1 / n2 < 40, (m1 / m2, n1 / n2)

@@ -28,6 +28,7 @@ from .compensator import compensator_zoh
 from .controllers import EGESOBC, AffineLaw, _SlidingModeController
 from .errors import ConfigurationError
 from .result import SimulationResult
+from .sampled import rk4_period
 from .sensor import Sensor
 from .simulation import DIVERGENCE_BOUND
 
@@ -116,6 +117,7 @@ class SampledBatch:
         self.any_quantized = bool(quantized.any())
 
     def _plant(self, plants: list[Any]) -> None:
+        self.plants = plants
         self.A = np.array([pl.A for pl in plants])
         self.Bu = np.array([pl.Bu[:, 0] for pl in plants])
         self.Bf = np.array([pl.Bf[:, 0] for pl in plants])
@@ -198,8 +200,18 @@ class SampledBatch:
     def plant_stepper(
         self, dt: float, substeps: int
     ) -> Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
-        """``plant_step(x, u, w)``: SampledPlant.step, integrators.rk4_step with u and w held."""
+        """``plant_step(x, u, w)``: SampledPlant.step, integrators.rk4_step with u and w held
+        (without an internal term: the period's RK4 polynomial, :func:`~.sampled.rk4_period`)."""
         A, Bu, Bf, has_d, d_fn, members = self.A, self.Bu, self.Bf, self.has_d, self.d_fn, self.members
+        if not has_d:
+            periods = [rk4_period(pl, dt, substeps) for pl in self.plants]
+            M = np.array([p[0] for p in periods])
+            nu, nf = np.array([p[1] for p in periods]), np.array([p[2] for p in periods])
+
+            def linear_step(xs: np.ndarray, u: np.ndarray, w: np.ndarray) -> np.ndarray:
+                return bmv(M, xs) + nu * u[:, None] + nf * w[:, None]
+
+            return linear_step
         d_state = self.d_state if has_d else None
 
         def derivative(xs: np.ndarray, bu: np.ndarray, bf_d: np.ndarray | None, w: np.ndarray) -> np.ndarray:

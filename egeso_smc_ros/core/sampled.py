@@ -56,7 +56,16 @@ def elapsed_since(previous_ns: int | None, ns: int, nominal_ns: int) -> float | 
 
 
 class SampledPlant:
-    """The plant integrated by RK4 with input and external disturbance held over a period."""
+    """The plant integrated by RK4 with input and external disturbance held over a period.
+
+    Where the lumped disturbance has no internal term (d = w), eq. 1 with u and w held is linear,
+    x' = A x + b with b = Bu u + Bf w constant, and one classical RK4 step of length h is the
+    polynomial x+ = M x + N b, M = sum_(j<=4) (hA)^j / j!, N = h sum_(j<=3) (hA)^j / (j+1)!
+    (:func:`rk4_linear_matrices`). The plant then steps by one matrix product from matrices
+    computed once per step length (the stage-wise RK4 cost ~20 us a sample, a third of the core's
+    sampled loop); both are the same RK4, equal to rounding. A plant with an internal term, or a
+    subclass that overrides the model, keeps the stage-wise step.
+    """
 
     def __init__(self, plant: LinearPlant, x0: np.ndarray, substeps: int = 1) -> None:
         if int(substeps) < 1:
@@ -64,6 +73,17 @@ class SampledPlant:
         self.plant = plant
         self.x = np.asarray(x0, dtype=float).reshape(plant.n).copy()
         self.substeps = int(substeps)
+        self.linear = plant.internal.function == "none" and all(
+            getattr(type(plant), m) is getattr(LinearPlant, m) for m in ("derivative", "disturbance")
+        )
+        self._steps: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # by dt
+
+    def linear_step(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(M, N Bu, N Bf) of a whole sample period ``dt`` (its substeps composed)."""
+        step = self._steps.get(dt)
+        if step is None:
+            step = self._steps[dt] = rk4_period(self.plant, dt, self.substeps)
+        return step
 
     def output(self) -> float:
         """The measured output y = C x."""
@@ -75,6 +95,10 @@ class SampledPlant:
 
     def step(self, u: float, w: float, dt: float) -> np.ndarray:
         """Advance one sample period with u and w held; returns the new state."""
+        if self.linear:
+            M, nu, nf = self.linear_step(dt)
+            self.x = x = M @ self.x + nu * u + nf * w
+            return x
         plant = self.plant
 
         def f(_t: float, x: np.ndarray) -> np.ndarray:
@@ -86,6 +110,35 @@ class SampledPlant:
             x = rk4_step(f, 0.0, x, h)
         self.x = x
         return x
+
+
+def rk4_linear_matrices(A: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """(M, N) of one classical RK4 step of x' = A x + b, b constant: x+ = M x + N b.
+
+    The stages k1 = A x + b, k2 = A (x + h/2 k1) + b, k3 = A (x + h/2 k2) + b, k4 = A (x + h k3) + b
+    combined as x + h/6 (k1 + 2 k2 + 2 k3 + k4) give M = I + hA + (hA)^2/2 + (hA)^3/6 + (hA)^4/24
+    and N = h (I + hA/2 + (hA)^2/6 + (hA)^3/24): the Taylor polynomials of exp(hA) and of
+    integral_0^h exp(sA) ds, each to fourth order in h.
+    """
+    n = A.shape[0]
+    hA = h * A
+    eye = np.eye(n)
+    hA2 = hA @ hA
+    hA3 = hA2 @ hA
+    M = eye + hA + hA2 / 2.0 + hA3 / 6.0 + (hA3 @ hA) / 24.0
+    N = h * (eye + hA / 2.0 + hA2 / 6.0 + hA3 / 24.0)
+    return M, N
+
+
+def rk4_period(plant: LinearPlant, dt: float, substeps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(M, n_u, n_f) of one sample period of ``substeps`` RK4 steps of eq. 1 with d = w and u, w
+    held: x_(k+1) = M x_k + n_u u_k + n_f w_k (the batch engine takes the same numbers)."""
+    M, N = rk4_linear_matrices(plant.A, dt / substeps)
+    nu, nf = N @ plant.Bu[:, 0], N @ plant.Bf[:, 0]
+    Mk, nuk, nfk = M, nu, nf
+    for _ in range(substeps - 1):  # x+ = M (M x + n) + n, substep by substep
+        Mk, nuk, nfk = M @ Mk, M @ nuk + nu, M @ nfk + nf
+    return Mk, nuk, nfk
 
 
 class SampledObserver:

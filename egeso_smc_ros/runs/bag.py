@@ -25,6 +25,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from ..core.errors import ConfigurationError
+from .mcap_append import appender_for
 
 #: What the closed loop publishes, plus /clock and /diagnostics (relative names resolve in the
 #: recorder's namespace).
@@ -93,6 +94,9 @@ class BagWriter:
         except OSError as exc:
             raise BagError(f"bag {self.path}: cannot write: {exc.strerror}") from None
         self.storage = storage
+        # mcap: each message record in one struct.pack (mcap_append.py; the library's own write
+        # costs ~10 us a message, the largest item of a recorded sample).
+        self._append = appender_for(self.writer)
         self.counts: dict[str, int] = {}
         self.total = 0  # messages written, all topics
         self.topic_types: dict[str, str] = {}
@@ -111,7 +115,11 @@ class BagWriter:
 
     def write(self, topic: str, log_time_ns: int, data: bytes | memoryview) -> None:
         """Write one serialized (CDR) message, untouched, received at ``log_time_ns``."""
-        self.writer.write(self._connections[topic], log_time_ns, data)
+        connection = self._connections[topic]
+        if self._append is not None:
+            self._append.write(connection.id, log_time_ns, data)
+        else:
+            self.writer.write(connection, log_time_ns, data)
         self.counts[topic] += 1
         self.total += 1
 

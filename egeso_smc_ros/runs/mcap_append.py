@@ -1,0 +1,93 @@
+"""Message records appended to an open ``rosbags`` mcap writer with one ``struct.pack``.
+
+``rosbags``' :class:`~rosbags.rosbag2.storage_mcap.McapWriter` builds each Message record (mcap
+opcode 0x05) field by field through ``BytesIO`` objects and ``int.to_bytes``: about 10 µs a
+message here, the largest item of a recorded 1 kHz sample (ten records a sample). This module
+writes the same record, byte for byte, with one precompiled :class:`struct.Struct`, and keeps the
+writer's own account the way its ``write`` does (chunk and bag time ranges, the chunk's message
+index, the channel and connection counts, the bag's first and last stamp), so ``close_chunk``
+and ``close`` finish the file as ``rosbags`` would. The test writes one message stream both
+ways and compares the files' bytes.
+
+It relies on the writer's internals (``storage.chunk``, ``channel_stats``, ``counts``), checked by
+:func:`appender_for` at open; a ``rosbags`` whose internals differ gets ``None`` and the caller
+keeps the library's own ``write``.
+"""
+
+from __future__ import annotations
+
+import struct
+from typing import Any
+
+from rosbags.rosbag2.enums import CompressionMode
+from rosbags.rosbag2.storage_mcap import McapWriter
+
+#: Message record header: opcode, record length, channel id, sequence, log time, publish time.
+MESSAGE_HEADER = struct.Struct("<BQHIQQ")
+MESSAGE_OPCODE = 0x05
+#: The record length counts the fields after it: channel id (2), sequence (4), two times (16).
+MESSAGE_FIELDS = 22
+#: rosbags closes a chunk once its buffer holds more than this many bytes.
+CHUNK_LIMIT = 2**20
+
+
+class McapAppender:
+    """``write(connection_id, timestamp, data)``: one Message record into the open chunk."""
+
+    def __init__(self, writer: Any) -> None:
+        self.writer = writer
+        self.storage: McapWriter = writer.storage
+
+    def write(self, connection_id: int, timestamp: int, data: bytes | memoryview) -> None:
+        storage = self.storage
+        chunk = storage.chunk
+        bio = chunk.bio
+        offset = bio.tell()
+        # rosbags writes sequence 0 and the log time as the publish time.
+        bio.write(
+            MESSAGE_HEADER.pack(
+                MESSAGE_OPCODE, MESSAGE_FIELDS + len(data), connection_id, 0, timestamp, timestamp
+            )
+        )
+        bio.write(data)
+        chunk.msgs[connection_id].append((timestamp, offset))
+        if timestamp < chunk.message_start_time:
+            chunk.message_start_time = timestamp
+        if timestamp > chunk.message_end_time:
+            chunk.message_end_time = timestamp
+        if timestamp < storage.message_start_time:
+            storage.message_start_time = timestamp
+        if timestamp > storage.message_end_time:
+            storage.message_end_time = timestamp
+        storage.channel_stats[connection_id] += 1
+        writer = self.writer  # its account gives metadata.yaml's counts, start and duration
+        writer.counts[connection_id] += 1
+        if timestamp < writer.min_timestamp:
+            writer.min_timestamp = timestamp
+        if timestamp > writer.max_timestamp:
+            writer.max_timestamp = timestamp
+        if bio.tell() > CHUNK_LIMIT:
+            storage.close_chunk()
+
+
+def appender_for(writer: Any) -> McapAppender | None:
+    """An appender for ``writer`` (an open ``rosbags.rosbag2.Writer``), or None where it would not
+    write what the writer writes: another storage, per-message compression, or internals that
+    differ from the ones this module was written against."""
+    storage = getattr(writer, "storage", None)
+    if (
+        type(storage) is not McapWriter
+        or getattr(writer, "compression_mode", None) == CompressionMode.MESSAGE
+    ):
+        return None
+    chunk = getattr(storage, "chunk", None)
+    needed = (
+        all(
+            hasattr(storage, a)
+            for a in ("message_start_time", "message_end_time", "channel_stats", "close_chunk")
+        )
+        and all(hasattr(chunk, a) for a in ("bio", "msgs", "message_start_time", "message_end_time"))
+        and isinstance(getattr(writer, "counts", None), dict)
+        and all(hasattr(writer, a) for a in ("min_timestamp", "max_timestamp"))
+    )
+    return McapAppender(writer) if needed else None
