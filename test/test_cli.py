@@ -5,7 +5,7 @@
   its bag holds every sample of every per-sample topic, no fault, and in lockstep the core's run.
 - Two namespaced lockstep arms launched side by side: each bag equals its controller's core run,
   each arm on its own ``<namespace>/clock`` (a shared /clock would interleave two sim times).
-- ``ros2 lifecycle set`` through 20 cycles of the hardware bridge with the fake driver at 500 Hz
+- ``ros2 lifecycle set`` through 10 cycles of the hardware bridge with the fake driver at 500 Hz
   and commands flowing, with wrong requests by ``ros2 service call .../change_state``: the bridge
   lives, refuses them, and the driver gets only 0 V outside active (test/lifecycle_manager.py).
 - ``ros2 param set`` of a gain the controller must refuse: the reason reaches the user, the
@@ -221,10 +221,10 @@ class CliManager:
         return "success=True" in out
 
 
-def test_ros2_lifecycle_cycles_the_bridge_20_times_with_wrong_requests_and_0_V_outside_active(
+def test_ros2_lifecycle_cycles_the_bridge_10_times_with_wrong_requests_and_0_V_outside_active(
     cli: Ros2Cli, probe: Probe, tmp_path: Path
 ) -> None:
-    cycles = 20
+    cycles = 10  # every wrong-request kind at least once; bench/soak_lifecycle.py runs 100
     manager = CliManager(cli, probe, tmp_path)
     report = run_cycles(
         tmp_path, cycles, probe, manager, lambda folder: Ros2Processes(folder, cli), invalid_per_cycle=1

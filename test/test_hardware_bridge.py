@@ -319,12 +319,15 @@ def test_managed_bridge_forwards_only_while_active(probe: Probe, tmp_path: Path)
         assert transition(Transition.TRANSITION_ACTIVATE) and state() == "active"
         probe.spin_until(lambda: 2.0 in since(t_active), 5.0, "2 V at the driver", procs)
         assert since(t_active)[0] == 0.0  # forwarding starts from 0 V
-        t_deactivate = time.monotonic()
-        assert transition(Transition.TRANSITION_DEACTIVATE) and state() == "inactive"
+        assert transition(Transition.TRANSITION_DEACTIVATE)
+        # From the bridge's answer, not the request: what the probe took while it waited for the
+        # answer was sent before (seen in a loaded run: 24 such 2 V counted from the request).
+        t_deactivated = time.monotonic()
+        assert state() == "inactive"
         probe.spin_for(0.5, procs)
-        after = since(t_deactivate)
+        after = since(t_deactivated)
         first_zero = after.index(0.0)
-        assert first_zero <= 3, after[:10]  # at once (a few 2 V still in flight when it was asked)
+        assert first_zero <= 3, after[:10]  # at once (a few 2 V still in flight when it answered)
         assert set(after[first_zero:]) == {0.0}, set(after[first_zero:])
         assert transition(Transition.TRANSITION_CLEANUP) and state() == "unconfigured"
         probe.spin_for(0.3, procs)
