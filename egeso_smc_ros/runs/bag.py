@@ -135,7 +135,10 @@ class BagWriter:
         if chunk is None:  # sqlite3, or a rosbags without these internals
             return
         if chunk.bio.tell():
-            storage.close_chunk()
+            if self._append is not None:
+                self._append.close_chunk()
+            else:
+                storage.close_chunk()
         storage.bio.flush()
 
     def close(self) -> None:

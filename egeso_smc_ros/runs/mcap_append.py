@@ -17,10 +17,12 @@ keeps the library's own ``write``.
 from __future__ import annotations
 
 import struct
+from collections import defaultdict
+from io import BytesIO
 from typing import Any
 
 from rosbags.rosbag2.enums import CompressionMode
-from rosbags.rosbag2.storage_mcap import McapWriter
+from rosbags.rosbag2.storage_mcap import McapWriter, PendingChunk
 
 #: Message record header: opcode, record length, channel id, sequence, log time, publish time.
 MESSAGE_HEADER = struct.Struct("<BQHIQQ")
@@ -29,6 +31,8 @@ MESSAGE_OPCODE = 0x05
 MESSAGE_FIELDS = 22
 #: rosbags closes a chunk once its buffer holds more than this many bytes.
 CHUNK_LIMIT = 2**20
+CHUNK_OPCODE, MESSAGE_INDEX_OPCODE = 0x06, 0x07
+RECORD_HEADER = struct.Struct("<BQ")  # opcode, record length
 
 
 class McapAppender:
@@ -67,7 +71,49 @@ class McapAppender:
         if timestamp > writer.max_timestamp:
             writer.max_timestamp = timestamp
         if bio.tell() > CHUNK_LIMIT:
-            storage.close_chunk()
+            self.close_chunk()
+
+    def close_chunk(self) -> None:
+        """``McapWriter.close_chunk`` with each record packed at once: the chunk, a message index
+        per channel (two uint64 a message, ~0.5 us each through ``int.to_bytes``) and the chunk
+        index kept for the summary. A flush every 0.1 s at 1 kHz indexes ~1000 messages."""
+        storage = self.storage
+        chunk = storage.chunk
+        records = chunk.bio.getvalue()
+        compressed = storage.compressor(records)
+        compression = storage.compression.encode()
+        start, end = chunk.message_start_time, chunk.message_end_time
+        body = b"".join(
+            (
+                struct.pack("<QQQII", start, end, len(records), 0, len(compression)),
+                compression,
+                struct.pack("<Q", len(compressed)),
+                compressed,
+            )
+        )
+        bio = storage.bio
+        chunk_start = bio.tell()
+        bio.write(RECORD_HEADER.pack(CHUNK_OPCODE, len(body)))
+        bio.write(body)
+        chunk_end = bio.tell()
+        offsets = []
+        for channel, entries in chunk.msgs.items():
+            offsets.append((channel, bio.tell()))
+            flat = [value for entry in entries for value in entry]  # (log time, offset) pairs
+            index = struct.pack(f"<HI{len(flat)}Q", channel, 8 * len(flat), *flat)
+            bio.write(RECORD_HEADER.pack(MESSAGE_INDEX_OPCODE, len(index)))
+            bio.write(index)
+        summary = BytesIO()
+        summary.write(
+            struct.pack("<QQQQI", start, end, chunk_start, chunk_end - chunk_start, 10 * len(offsets))
+        )
+        for channel, offset in offsets:
+            summary.write(struct.pack("<HQ", channel, offset))
+        summary.write(struct.pack("<QI", bio.tell() - chunk_end, len(compression)))
+        summary.write(compression)
+        summary.write(struct.pack("<QQ", len(compressed), len(records)))
+        storage.chunks.append(summary)
+        storage.chunk = PendingChunk(2**63 - 1, 0, BytesIO(), defaultdict(list))
 
 
 def appender_for(writer: Any) -> McapAppender | None:
@@ -84,8 +130,16 @@ def appender_for(writer: Any) -> McapAppender | None:
     needed = (
         all(
             hasattr(storage, a)
-            for a in ("message_start_time", "message_end_time", "channel_stats", "close_chunk")
+            for a in (
+                "message_start_time",
+                "message_end_time",
+                "channel_stats",
+                "bio",
+                "chunks",
+                "compressor",
+            )
         )
+        and isinstance(getattr(storage, "compression", None), str)
         and all(hasattr(chunk, a) for a in ("bio", "msgs", "message_start_time", "message_end_time"))
         and isinstance(getattr(writer, "counts", None), dict)
         and all(hasattr(writer, a) for a in ("min_timestamp", "max_timestamp"))
