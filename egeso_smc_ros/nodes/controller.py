@@ -15,7 +15,7 @@ import time
 from typing import Any
 
 import numpy as np
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -23,26 +23,19 @@ from sensor_msgs.msg import JointState
 from ..core.errors import ConfigurationError, DesignError
 from ..core.margins import margin_warnings
 from ..core.observer import Estimate, estimate_names
-from ..core.plant import default_output_joint
 from ..core.sampled import SampledController, elapsed_since, period_ns, stamp_seconds
 from ..core.scenario import build_controller, tuned_spec
 from .diagnostics import ERROR, OK, Diagnostics, SampleStats, ThrottledLog, create_report_timer
 from .messages import JointReader, JointStateMessage
-from .parameters import (
-    LOCKSTEP,
-    check_float,
-    declare_float,
-    declare_loop_parameters,
-    declare_string,
-    float_descriptor,
-)
+from .node_parameters import GAIN_SPECS, ControllerParameters
+from .parameters import LOCKSTEP, declare_loop_parameters, declare_parameters, declare_spec
 from .qos import loop_subscription_qos
 from .realtime import declare_realtime_parameters
 from .recorded import RecordedPublisher, published_counts
 from .runner import run_node
 
-#: Tuning gains that may be changed at run time, with their ranges.
-GAIN_RANGES = {"k_s": (1e-6, 1e5), "alpha": (1e-6, 1e5), "eta": (0.0, 1e5), "c1": (1e-6, 1e5)}
+#: The gains in a scenario entry's ``surface``; the others are at its top level.
+SURFACE_GAINS = ("c1", "c", "c_d")
 STATE_NAMES = ("u", "u_unsaturated", "sigma", "sigma_star", "saturated")
 
 
@@ -55,10 +48,8 @@ class ControllerNode(Node):
         self.realtime = declare_realtime_parameters(self, self.timing)  # applied by the runner
         self.spec = self.scenario.controller_spec(self.key)
         plant = self.scenario.plant
-        self.output_joint = declare_string(
-            self, "output_joint", default_output_joint(plant.state_names), "joint name of y and r"
-        )
-        self.input_joint = declare_string(self, "input_joint", "motor", "joint name of the voltage command")
+        params = declare_parameters(self, ControllerParameters, {"scenario": self.scenario})
+        self.output_joint, self.input_joint = params.output_joint, params.input_joint
         self.gains = self.declare_gains()
         observer, controller, _ = build_controller(plant, self.scenario.saturation, self.spec)
         self.sampled = SampledController(controller, self.dt)
@@ -100,28 +91,15 @@ class ControllerNode(Node):
     # ------------------------------------------------------------ parameters
     def declare_gains(self) -> dict[str, Any]:
         """Declare the live-tunable gains present in the scenario's spec for this controller."""
-        gains: dict[str, Any] = {}
         surface = self.spec.get("surface", {})
-        for name, (low, high) in GAIN_RANGES.items():
-            source = surface if name == "c1" else self.spec
-            if name in source:
-                gains[name] = declare_float(self, name, source[name], low, high, f"tuning gain {name}")
+        present = [
+            n for n in GAIN_SPECS if n != "c_d" and n in (surface if n in SURFACE_GAINS else self.spec)
+        ]
         if "c" in surface:
-            self.declare_parameter(
-                "c",
-                [float(v) for v in surface["c"]],
-                ParameterDescriptor(
-                    description="sliding surface row c (sigma = c (x-hat - x_ref) + c_d d-hat)",
-                    type=ParameterType.PARAMETER_DOUBLE_ARRAY,
-                ),
-            )
-            self.declare_parameter(
-                "c_d",
-                float(surface.get("c_d", 0.0)),
-                float_descriptor("sliding surface weight of d-hat", -1e5, 1e5),
-            )
-            gains["c"] = list(self.get_parameter("c").value)
-            gains["c_d"] = check_float("c_d", self.get_parameter("c_d").value, -1e5, 1e5)
+            present.append("c_d")  # weighs d-hat in a surface given as a row c
+        gains = {name: declare_spec(self, GAIN_SPECS[name], {"spec": self.spec}) for name in present}
+        if "c" in gains:
+            gains["c"] = list(gains["c"])
         self.spec = tuned_spec(self.spec, gains)
         return gains
 
@@ -132,12 +110,9 @@ class ControllerNode(Node):
         self._checked = None
         try:
             for p in params:
-                if p.name in GAIN_RANGES:
-                    new[p.name] = check_float(p.name, p.value, *GAIN_RANGES[p.name])
-                elif p.name == "c":
-                    new["c"] = [check_float("c", v, -1e5, 1e5) for v in p.value]
-                elif p.name == "c_d":
-                    new["c_d"] = check_float("c_d", p.value, -1e5, 1e5)
+                if p.name in GAIN_SPECS:
+                    value = GAIN_SPECS[p.name].check(p.value)
+                    new[p.name] = list(value) if isinstance(value, tuple) else value
             if new == self.gains:
                 return SetParametersResult(successful=True)
             spec = tuned_spec(self.spec, new)

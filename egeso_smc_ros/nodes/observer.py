@@ -16,11 +16,11 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from ..core.observer import estimate_names
-from ..core.plant import default_output_joint
 from ..core.sampled import SampledObserver, elapsed_since, period_ns
 from .diagnostics import OK, WARN, Diagnostics, SampleStats, ThrottledLog, create_report_timer
 from .messages import JointReader, JointStateMessage
-from .parameters import LOCKSTEP, declare_float, declare_loop_parameters, declare_string
+from .node_parameters import ObserverParameters
+from .parameters import LOCKSTEP, declare_loop_parameters, declare_parameters
 from .qos import loop_subscription_qos
 from .realtime import declare_realtime_parameters
 from .recorded import RecordedPublisher, published_counts
@@ -36,17 +36,8 @@ class ObserverNode(Node):
         self.realtime = declare_realtime_parameters(self, self.timing)  # applied by the runner
         loop = self.scenario.build_loop(self.key)
         plant = self.scenario.plant
-        self.output_joint = declare_string(
-            self, "output_joint", default_output_joint(plant.state_names), "joint name of y"
-        )
-        self.innovation_limit = declare_float(
-            self,
-            "innovation_limit",
-            1.0,
-            0.0,
-            1e9,
-            "|y - C x-hat| above this is reported as unhealthy on /diagnostics (0 = off)",
-        )
+        params = declare_parameters(self, ObserverParameters, {"scenario": self.scenario})
+        self.output_joint, self.innovation_limit = params.output_joint, params.innovation_limit
         self.observer = SampledObserver(loop.observer, loop.x_hat0, self.dt)
         self.observer.precompute()
         self.dt_ns = period_ns(self.dt)

@@ -46,3 +46,10 @@ DIAGNOSTICS_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 CLOCK_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 # The simulator publishes /clock with recorded_qos() like every recorded topic: a recorder that
 # matches late gets the history; volatile subscribers (rclpy's time source, CLOCK_QOS) get none.
+#: The hardware bridge's e-stop: the last state is kept for a late subscriber and never lost.
+ESTOP_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)

@@ -20,44 +20,53 @@ on the two cores, the 1 kHz loop missed 5-18 % of its periods without, 0.55-0.75
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.node import Node
 
 from ..core.errors import ConfigurationError
 from ..core.sampled import REALTIME
-from .parameters import declare_bool, declare_int
+from .parameters import RuntimeDefault, declare_parameters, parameter
 from .scheduling import RealtimeSettings, apply_to_this_thread, current_scheduling
 
-__all__ = ["RealtimeSettings", "apply_to_this_thread", "current_scheduling", "declare_realtime_parameters"]
+__all__ = [
+    "RealtimeParameters",
+    "RealtimeSettings",
+    "apply_to_this_thread",
+    "current_scheduling",
+    "declare_realtime_parameters",
+]
 
 #: SCHED_FIFO priority of the loop thread in real time by default (controller_manager's).
 DEFAULT_PRIORITY = 50
 
 
+@dataclass(frozen=True)
+class RealtimeParameters:
+    """Every loop node's scheduling parameters; the defaults depend on the node's timing."""
+
+    thread_priority: int = parameter(
+        RuntimeDefault(
+            f"{DEFAULT_PRIORITY} in realtime, 0 in lockstep",
+            lambda context: DEFAULT_PRIORITY if context["timing"] == REALTIME else 0,
+        ),
+        "SCHED_FIFO priority of the thread that runs the loop (0 = normal scheduling)",
+        low=0,
+        high=99,
+    )
+    cpu_affinity: tuple[int, ...] = parameter((), "CPUs the loop thread may run on (empty = any)")
+    lock_memory: bool = parameter(
+        RuntimeDefault("true in realtime, false in lockstep", lambda context: context["timing"] == REALTIME),
+        "lock the process's memory (mlockall) in real time",
+    )
+
+
 def declare_realtime_parameters(node: Node, timing: str) -> RealtimeSettings:
     """Declare ``thread_priority``, ``cpu_affinity`` and ``lock_memory`` (defaults by timing)."""
-    realtime = timing == REALTIME
-    priority = declare_int(
-        node,
-        "thread_priority",
-        DEFAULT_PRIORITY if realtime else 0,
-        0,
-        99,
-        "SCHED_FIFO priority of the thread that runs the loop (0 = normal scheduling)",
-    )
-    node.declare_parameter(
-        "cpu_affinity",
-        [0] * 0,
-        ParameterDescriptor(
-            description="CPUs the loop thread may run on (empty = any)",
-            type=ParameterType.PARAMETER_INTEGER_ARRAY,
-            read_only=True,
-        ),
-    )
-    cpus = tuple(int(c) for c in node.get_parameter("cpu_affinity").value)
+    values = declare_parameters(node, RealtimeParameters, {"timing": timing})
     available = os.cpu_count() or 1
-    if any(not 0 <= c < available for c in cpus):
-        raise ConfigurationError(f"parameter cpu_affinity: {list(cpus)} outside the CPUs 0..{available - 1}")
-    lock = declare_bool(node, "lock_memory", realtime, "lock the process's memory (mlockall) in real time")
-    return RealtimeSettings(priority, cpus, lock)
+    if any(not 0 <= c < available for c in values.cpu_affinity):
+        raise ConfigurationError(
+            f"parameter cpu_affinity: {list(values.cpu_affinity)} outside the CPUs 0..{available - 1}"
+        )
+    return RealtimeSettings(values.thread_priority, values.cpu_affinity, values.lock_memory)

@@ -22,16 +22,16 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from ..runs.bag import DEFAULT_TOPICS, STORAGES, BagWriter, rosbags_qos
+from ..runs.bag import DEFAULT_TOPICS, BagWriter, rosbags_qos
 from .command_source import UNKNOWN_NODE
 from .diagnostics import ERROR, OK, Diagnostics, create_report_timer
 from .messages import steady_clock
-from .parameters import declare_bool, declare_float, declare_string
+from .node_parameters import RecorderParameters
+from .parameters import declare_parameters
 from .qos import RECORDER_LAG
 from .recorded import RecordedPublisher, Tap, local_publishers
 from .runner import run_node
@@ -48,54 +48,14 @@ class Recorder(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(kwargs.pop("node_name", "recorder"), **kwargs)
-        output = declare_string(self, "output", "", "bag folder (default: bags/recorder_<date>_<time>)")
-        storage = declare_string(self, "storage", "mcap", "bag storage", tuple(STORAGES))
-        overwrite = declare_bool(self, "overwrite", False, "replace an existing bag at output")
-        self.declare_parameter(
-            "topics",
-            list(DEFAULT_TOPICS),
-            ParameterDescriptor(
-                type=ParameterType.PARAMETER_STRING_ARRAY,
-                description="topics to record (relative names resolve in this node's namespace)",
-                read_only=True,
-            ),
-        )
-        topics = [str(t) for t in self.get_parameter("topics").value]
-        flush_period = declare_float(
-            self,
-            "flush_period",
-            0.1,
-            0.01,
-            60.0,
-            "write a complete chunk to disk this often [s] (a chunk's index costs about 0.5 us a message:"
-            " a short period keeps each flush well under a 1 kHz loop's period)",
-        )
-        self.finish_timeout = declare_float(
-            self, "finish_timeout", 5.0, 0.1, 600, "on SIGINT/SIGTERM: take pending messages for at most [s]"
-        )
-        self.intra_process = declare_bool(
-            self,
-            "intra_process",
-            True,
-            "take a topic from its publishers in this process directly (no DDS round trip) when"
-            " every publisher of it is in this process",
-        )
+        params = declare_parameters(self, RecorderParameters)
+        topics = list(params.topics)
+        self.finish_timeout = params.finish_timeout  # the runner's drain budget
+        self.intra_process, self.topic_wait = params.intra_process, params.topic_wait
         self.tapped: dict[str, list[tuple[RecordedPublisher, Tap]]] = {}
-        self.topic_wait = declare_float(
-            self,
-            "topic_wait",
-            10.0,
-            0.0,
-            600.0,
-            "subscribe to ground_truth (the simulator's start signal, required_recorders) only once every"
-            " other topic is subscribed, or after this long [s]",
-        )
-        metadata = {
-            key: declare_string(self, key, "", f"{key} of the run (stored in the bag's metadata)")
-            for key in ("scenario", "controller", "timing")
-        }
-        path = Path(output or f"bags/recorder_{datetime.now():%Y%m%d_%H%M%S}")
-        self.writer = BagWriter(path, storage, overwrite)
+        metadata = {"scenario": params.scenario, "controller": params.controller, "timing": params.timing}
+        path = Path(params.output or f"bags/recorder_{datetime.now():%Y%m%d_%H%M%S}")
+        self.writer = BagWriter(path, params.storage, params.overwrite)
         for key, value in metadata.items():
             if value:
                 self.writer.set_metadata(key, value)
@@ -111,7 +71,7 @@ class Recorder(Node):
         clock = steady_clock()
         self.create_timer(0.1, self.discover, clock=clock)
         self.create_timer(1.0, self.check_types, clock=clock)
-        self.create_timer(flush_period, self.writer.flush, clock=clock)
+        self.create_timer(params.flush_period, self.writer.flush, clock=clock)
         create_report_timer(self, self.publish_diagnostics)
         self.get_logger().info(f"recording {len(self.wanted)} topics into {path}")
 

@@ -20,12 +20,12 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
 from ..core.errors import ConfigurationError
-from ..core.plant import default_output_joint
 from ..core.profiles import Profile, profile_from_dict
 from ..core.sampled import stamp_seconds
 from .diagnostics import OK, Diagnostics, create_report_timer
 from .messages import JointStateMessage, decode_clock, steady_clock
-from .parameters import LOCKSTEP, declare_float, declare_loop_parameters, declare_string
+from .node_parameters import GeneratorParameters, GeneratorRealtimeParameters
+from .parameters import LOCKSTEP, declare_loop_parameters, declare_parameters
 from .qos import CLOCK_QOS
 from .realtime import declare_realtime_parameters
 from .recorded import RecordedPublisher, published_counts
@@ -50,17 +50,12 @@ class ReferenceGenerator(Node):
         super().__init__(kwargs.pop("node_name", "reference_generator"), **kwargs)
         self.scenario, _, self.timing, self.dt = declare_loop_parameters(self)
         self.realtime = declare_realtime_parameters(self, self.timing)  # applied by the runner
-        default_joint = default_output_joint(self.scenario.plant.state_names)
-        self.output_joint = declare_string(self, "output_joint", default_joint, "joint name of y and r")
-        self.setpoint = profile_parameter(
-            declare_string(self, "setpoint_profile", "", "YAML profile of r(t); empty = the scenario's"),
-            self.scenario.setpoint_spec,
-            "setpoint_profile",
-        )
+        params = declare_parameters(self, GeneratorParameters, {"scenario": self.scenario})
+        self.output_joint = params.output_joint
+        setpoint_spec, disturbance_spec = self.scenario.setpoint_spec, self.scenario.disturbance_spec
+        self.setpoint = profile_parameter(params.setpoint_profile, setpoint_spec, "setpoint_profile")
         self.disturbance = profile_parameter(
-            declare_string(self, "disturbance_profile", "", "YAML profile of w(t); empty = the scenario's"),
-            self.scenario.disturbance_spec,
-            "disturbance_profile",
+            params.disturbance_profile, disturbance_spec, "disturbance_profile"
         )
         self.pub_setpoint = RecordedPublisher(self, JointState, "setpoint")
         self.pub_disturbance = RecordedPublisher(self, JointState, "disturbance")
@@ -76,15 +71,7 @@ class ReferenceGenerator(Node):
         else:
             # Set points and disturbances change slowly next to a 1 kHz loop, and every message
             # costs the loop CPU: real time publishes them at their own rate (held in between).
-            rate = declare_float(
-                self,
-                "realtime_rate_hz",
-                100.0,
-                0.1,
-                20000.0,
-                "real time: publish rate of r and w [Hz]",
-                read_only=True,
-            )
+            rate = declare_parameters(self, GeneratorRealtimeParameters).realtime_rate_hz
             self.start = time.monotonic()
             self.create_timer(1.0 / rate, self.on_timer, clock=steady)
         create_report_timer(self, self.publish_diagnostics)
