@@ -2,6 +2,9 @@
 
 - A command line (``egeso_smc_ros/*.py`` with a ``main``) is at most :data:`MAX_COMMAND_LINES`
   lines: it parses, calls a library and prints.
+- A node module (``egeso_smc_ros/nodes/*.py`` defining a node class) is at most
+  :data:`MAX_NODE_LINES` lines, with a docstring for the module and each node class: the node is
+  the wiring of its role; its logic is in plain classes (e.g. ``nodes/plant_stepping.py``).
 - A function outside ``egeso_smc_ros/nodes/`` is at most :data:`MAX_FUNCTION_LINES` lines
   (``def`` to its last line, docstring included), unless the comment block right above its
   ``def`` (or above its decorators) contains :data:`MARKER` and says why it must be one piece.
@@ -14,6 +17,9 @@ from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "egeso_smc_ros"
 MAX_COMMAND_LINES = 150
+MAX_NODE_LINES = 300
+#: The base classes that make a class a ROS node.
+NODE_BASES = {"Node", "LifecycleNode"}
 MAX_FUNCTION_LINES = 80
 MARKER = "# one piece:"
 #: Not checked for function length yet.
@@ -66,6 +72,47 @@ def test_command_lines_are_thin() -> None:
     assert {p.stem for p in paths} >= {"sweep", "reproduce", "bringup", "compare", "analyze"}
     too_long = {p.name: n for p in paths if (n := len(p.read_text().splitlines())) > MAX_COMMAND_LINES}
     assert not too_long, f"command lines over {MAX_COMMAND_LINES} lines: {too_long}"
+
+
+def node_classes(tree: ast.Module) -> list[ast.ClassDef]:
+    """The module's classes that derive directly from rclpy's Node or LifecycleNode."""
+    classes = [n for n in tree.body if isinstance(n, ast.ClassDef)]
+    return [c for c in classes if any(isinstance(b, ast.Name) and b.id in NODE_BASES for b in c.bases)]
+
+
+def node_modules() -> dict[Path, ast.Module]:
+    """The node modules: ``egeso_smc_ros/nodes/*.py`` that define a node class."""
+    trees = {path: ast.parse(path.read_text()) for path in sorted((PACKAGE / "nodes").glob("*.py"))}
+    return {path: tree for path, tree in trees.items() if node_classes(tree)}
+
+
+def test_node_modules_are_thin_and_documented() -> None:
+    modules = node_modules()
+    nodes = {
+        "plant_simulator",
+        "hardware_bridge",
+        "controller",
+        "observer",
+        "reference_generator",
+        "recorder",
+    }
+    assert {p.stem for p in modules} >= nodes  # the walk found the nodes
+    too_long = {p.name: n for p in modules if (n := len(p.read_text().splitlines())) > MAX_NODE_LINES}
+    assert not too_long, (
+        f"node modules over {MAX_NODE_LINES} lines (move their logic to plain classes): {too_long}"
+    )
+    undocumented = [p.name for p, tree in modules.items() if not ast.get_docstring(tree)]
+    undocumented += [
+        c.name for tree in modules.values() for c in node_classes(tree) if not ast.get_docstring(c)
+    ]
+    assert not undocumented, f"node modules or classes without a docstring: {undocumented}"
+
+
+def test_a_node_class_is_told_by_its_base() -> None:
+    tree = ast.parse(
+        "class A(Node):\n    pass\nclass B(LifecycleNode):\n    pass\nclass C(object):\n    pass\n"
+    )
+    assert [c.name for c in node_classes(tree)] == ["A", "B"]
 
 
 def test_functions_are_short_or_say_why_not() -> None:
