@@ -5,7 +5,7 @@
 - A node module (``egeso_smc_ros/nodes/*.py`` defining a node class) is at most
   :data:`MAX_NODE_LINES` lines, with a docstring for the module and each node class: the node is
   the wiring of its role; its logic is in plain classes (e.g. ``nodes/plant_stepping.py``).
-- A function outside ``egeso_smc_ros/nodes/`` is at most :data:`MAX_FUNCTION_LINES` lines
+- A function of the package is at most :data:`MAX_FUNCTION_LINES` lines
   (``def`` to its last line, docstring included), unless the comment block right above its
   ``def`` (or above its decorators) contains :data:`MARKER` and says why it must be one piece.
 """
@@ -22,11 +22,6 @@ MAX_NODE_LINES = 300
 NODE_BASES = {"Node", "LifecycleNode"}
 MAX_FUNCTION_LINES = 80
 MARKER = "# one piece:"
-#: Not checked for function length yet.
-EXCLUDED = {
-    # parse_uncertainty (118 lines) and parse_distribution (92): not split yet (issue 21)
-    "core/uncertainty.py",
-}
 
 
 def _functions(tree: ast.AST) -> list[ast.FunctionDef | ast.AsyncFunctionDef]:
@@ -119,8 +114,6 @@ def test_functions_are_short_or_say_why_not() -> None:
     checked, found = 0, {}
     for path in sorted(PACKAGE.rglob("*.py")):
         relative = path.relative_to(PACKAGE).as_posix()
-        if relative.startswith("nodes/") or relative in EXCLUDED:
-            continue
         checked += 1
         if long := long_functions(path):
             found[relative] = long

@@ -243,6 +243,48 @@ class Distribution:
         return f"{name} {'one of' if self.kind == 'values' else self.kind} [{listed}]"
 
 
+def _distribution_params(kind: str, arg: object, nominal: float, here: str) -> tuple[float, ...]:
+    """The parameters of a distribution of ``kind`` from its spec ``arg``, checked (``here`` names
+    the field in errors)."""
+    if kind == "uniform_pct":
+        p = _number(arg, here)
+        if p < 0:
+            raise ConfigurationError(f"{here}: must be >= 0, got {p:g}")
+        params: tuple[float, ...] = (p,)
+    elif kind == "uniform":
+        params = _numbers(arg, here)
+        if len(params) != 2 or not params[0] < params[1]:
+            raise ConfigurationError(f"{here}: expected [lo, hi] with lo < hi, got {arg!r}")
+    elif kind == "normal":
+        if not isinstance(arg, Mapping) or len(arg) != 1 or next(iter(arg)) not in ("sd", "sd_pct"):
+            raise ConfigurationError(f"{here}: expected {{sd: s}} or {{sd_pct: s}}, got {arg!r}")
+        ((unit, s),) = arg.items()
+        sd = _number(s, f"{here}.{unit}")
+        if sd < 0:
+            raise ConfigurationError(f"{here}.{unit}: must be >= 0, got {sd:g}")
+        params = (abs(nominal) * sd / 100.0 if unit == "sd_pct" else sd,)
+    elif kind == "values":
+        params = _numbers(arg, here)
+    else:  # grid
+        if isinstance(arg, Mapping):
+            if set(arg) != {"pct"}:
+                raise ConfigurationError(f"{here}: expected a list of values or {{pct: [...]}}, got {arg!r}")
+            params = tuple(nominal * (1.0 + p / 100.0) for p in _numbers(arg["pct"], f"{here}.pct"))
+        else:
+            params = _numbers(arg, here)
+    return params
+
+
+def _check_physical(dist: Distribution, where: str) -> None:
+    """Every value the distribution can take is physical (and whole for a count)."""
+    for value in dist.support() or ():
+        problem = _physical_problem(dist.field, value)
+        if problem is None and dist.integer and not float(value).is_integer():
+            problem = "must be a whole number"
+        if problem is not None:
+            raise ConfigurationError(f"{where}: reaches {value:g}, not physical ({problem})")
+
+
 def parse_distribution(
     spec: object,
     nominal: float,
@@ -296,42 +338,9 @@ def parse_distribution(
         relative = relative or (kind == "grid" and isinstance(arg, Mapping))
         if relative and nominal == 0.0:
             raise ConfigurationError(f"{here}: relative to a nominal value of 0, which it cannot change")
-        if kind == "uniform_pct":
-            p = _number(arg, here)
-            if p < 0:
-                raise ConfigurationError(f"{here}: must be >= 0, got {p:g}")
-            params: tuple[float, ...] = (p,)
-        elif kind == "uniform":
-            params = _numbers(arg, here)
-            if len(params) != 2 or not params[0] < params[1]:
-                raise ConfigurationError(f"{here}: expected [lo, hi] with lo < hi, got {arg!r}")
-        elif kind == "normal":
-            if not isinstance(arg, Mapping) or len(arg) != 1 or next(iter(arg)) not in ("sd", "sd_pct"):
-                raise ConfigurationError(f"{here}: expected {{sd: s}} or {{sd_pct: s}}, got {arg!r}")
-            ((unit, s),) = arg.items()
-            sd = _number(s, f"{here}.{unit}")
-            if sd < 0:
-                raise ConfigurationError(f"{here}.{unit}: must be >= 0, got {sd:g}")
-            params = (abs(nominal) * sd / 100.0 if unit == "sd_pct" else sd,)
-        elif kind == "values":
-            params = _numbers(arg, here)
-        else:  # grid
-            if isinstance(arg, Mapping):
-                if set(arg) != {"pct"}:
-                    raise ConfigurationError(
-                        f"{here}: expected a list of values or {{pct: [...]}}, got {arg!r}"
-                    )
-                params = tuple(nominal * (1.0 + p / 100.0) for p in _numbers(arg["pct"], f"{here}.pct"))
-            else:
-                params = _numbers(arg, here)
+        params = _distribution_params(kind, arg, nominal, here)
         dist = Distribution(field_name, kind, nominal, params, integer, relative)
-    values = dist.support()
-    for value in values or ():
-        problem = _physical_problem(field_name, value)
-        if problem is None and integer and not float(value).is_integer():
-            problem = "must be a whole number"
-        if problem is not None:
-            raise ConfigurationError(f"{where}: reaches {value:g}, not physical ({problem})")
+    _check_physical(dist, where)
     if integer:
         dist = dataclasses.replace(dist, params=tuple(int(v) for v in dist.params))
     return dist
@@ -668,6 +677,83 @@ def _count(value: object, where: str, minimum: int) -> int:
     return int(value)
 
 
+def _constant_distributions(
+    constants: object, plant: LinearPlant, here: str
+) -> tuple[QuanserFlexLinkConstants | None, list[Distribution]]:
+    """``uncertainty.constants``: the nominal SRV02 constants and one distribution a constant."""
+    if constants is None:
+        return None, []
+    if not isinstance(constants, Mapping) or not constants:
+        raise ConfigurationError(f"{here}: expected a non-empty mapping of constant: distribution")
+    if plant.name not in SLFM_PLANTS:
+        where = here.rsplit(".", 1)[0]
+        raise ConfigurationError(
+            f"{here}: the nominal plant {plant.name!r} is not built from physical constants (only the "
+            f"presets {', '.join(SLFM_PLANTS)} are), so there is no nominal design to perturb; "
+            f"perturb its entries under {where}.matrices"
+        )
+    nominal_constants = QuanserFlexLinkConstants()
+    dists: list[Distribution] = []
+    seen: dict[str, str] = {}
+    for key, dspec in constants.items():
+        name = CONSTANT_ALIASES.get(str(key), str(key))
+        if name not in CONSTANT_NAMES:
+            raise ConfigurationError(
+                f"{here}: unknown constant {key!r} (allowed: {', '.join(CONSTANT_NAMES)}; "
+                f"aliases: {', '.join(CONSTANT_ALIASES)})"
+            )
+        if name in seen:
+            raise ConfigurationError(f"{here}: {key!r} and {seen[name]!r} are the same constant {name}")
+        seen[name] = str(key)
+        nominal = getattr(nominal_constants, name)
+        dists.append(parse_distribution(dspec, nominal, f"constants.{name}", f"{here}.{key}"))
+    return nominal_constants, dists
+
+
+def _matrix_distributions(matrices: object, plant: LinearPlant, here: str) -> list[Distribution]:
+    """``uncertainty.matrices``: one distribution an entry of A, Bu, Bf or C."""
+    if matrices is None:
+        return []
+    if not isinstance(matrices, Mapping) or not matrices:
+        raise ConfigurationError(f"{here}: expected a non-empty mapping of 'A[i,j]': distribution")
+    dists: list[Distribution] = []
+    matrix_keys: dict[str, str] = {}
+    for key, dspec in matrices.items():
+        name, row, col, canonical = matrix_entry(str(key), plant, here)
+        if canonical in matrix_keys:
+            raise ConfigurationError(f"{here}: {key!r} and {matrix_keys[canonical]!r} are the same entry")
+        matrix_keys[canonical] = str(key)
+        nominal = float(getattr(plant, name)[row, col])
+        dists.append(parse_distribution(dspec, nominal, canonical, f"{here}.{key}"))
+    return dists
+
+
+def _loop_distributions(
+    spec: Mapping[str, Any], step: float, horizon: float | None, where: str
+) -> list[Distribution]:
+    """The loop's own uncertain parameters: sample time, delay, encoder counts, disturbance scale."""
+    dists: list[Distribution] = []
+    for name, nominal, integer in (
+        ("sample_time", step, False),
+        ("delay_samples", 0.0, True),
+        ("encoder_counts", 0.0, True),
+        ("disturbance_scale", 1.0, False),
+    ):
+        if name in spec:
+            discrete = name != "disturbance_scale"
+            dist = parse_distribution(
+                spec[name], nominal, name, f"{where}.{name}", integer=integer, discrete=discrete
+            )
+            if name == "sample_time" and horizon is not None:
+                longest = max(dist.params)
+                if longest > horizon:
+                    raise ConfigurationError(
+                        f"{where}.sample_time: {longest:g} s exceeds the horizon {horizon:g} s"
+                    )
+            dists.append(dist)
+    return dists
+
+
 def parse_uncertainty(
     spec: object,
     plant: LinearPlant,
@@ -703,70 +789,9 @@ def parse_uncertainty(
             f"{where}: unknown field(s) {extra} (allowed: {', '.join(UNCERTAINTY_KEYS)})"
         )
     seed = _count(spec.get("seed", 0), f"{where}.seed", minimum=0)
-    dists: list[Distribution] = []
-    matrix_keys: dict[str, str] = {}
-
-    nominal_constants: QuanserFlexLinkConstants | None = None
-    constants = spec.get("constants")
-    if constants is not None:
-        here = f"{where}.constants"
-        if not isinstance(constants, Mapping) or not constants:
-            raise ConfigurationError(f"{here}: expected a non-empty mapping of constant: distribution")
-        if plant.name not in SLFM_PLANTS:
-            raise ConfigurationError(
-                f"{here}: the nominal plant {plant.name!r} is not built from physical constants (only the "
-                f"presets {', '.join(SLFM_PLANTS)} are), so there is no nominal design to perturb; "
-                f"perturb its entries under {where}.matrices"
-            )
-        nominal_constants = QuanserFlexLinkConstants()
-        seen: dict[str, str] = {}
-        for key, dspec in constants.items():
-            name = CONSTANT_ALIASES.get(str(key), str(key))
-            if name not in CONSTANT_NAMES:
-                raise ConfigurationError(
-                    f"{here}: unknown constant {key!r} (allowed: {', '.join(CONSTANT_NAMES)}; "
-                    f"aliases: {', '.join(CONSTANT_ALIASES)})"
-                )
-            if name in seen:
-                raise ConfigurationError(f"{here}: {key!r} and {seen[name]!r} are the same constant {name}")
-            seen[name] = str(key)
-            dists.append(
-                parse_distribution(
-                    dspec, getattr(nominal_constants, name), f"constants.{name}", f"{here}.{key}"
-                )
-            )
-
-    matrices = spec.get("matrices")
-    if matrices is not None:
-        here = f"{where}.matrices"
-        if not isinstance(matrices, Mapping) or not matrices:
-            raise ConfigurationError(f"{here}: expected a non-empty mapping of 'A[i,j]': distribution")
-        for key, dspec in matrices.items():
-            name, row, col, canonical = matrix_entry(str(key), plant, here)
-            if canonical in matrix_keys:
-                raise ConfigurationError(f"{here}: {key!r} and {matrix_keys[canonical]!r} are the same entry")
-            matrix_keys[canonical] = str(key)
-            nominal = float(getattr(plant, name)[row, col])
-            dists.append(parse_distribution(dspec, nominal, canonical, f"{here}.{key}"))
-
-    for name, nominal, integer in (
-        ("sample_time", step, False),
-        ("delay_samples", 0.0, True),
-        ("encoder_counts", 0.0, True),
-        ("disturbance_scale", 1.0, False),
-    ):
-        if name in spec:
-            discrete = name != "disturbance_scale"
-            dist = parse_distribution(
-                spec[name], nominal, name, f"{where}.{name}", integer=integer, discrete=discrete
-            )
-            if name == "sample_time" and horizon is not None:
-                longest = max(dist.params)
-                if longest > horizon:
-                    raise ConfigurationError(
-                        f"{where}.sample_time: {longest:g} s exceeds the horizon {horizon:g} s"
-                    )
-            dists.append(dist)
+    nominal_constants, dists = _constant_distributions(spec.get("constants"), plant, f"{where}.constants")
+    dists += _matrix_distributions(spec.get("matrices"), plant, f"{where}.matrices")
+    dists += _loop_distributions(spec, step, horizon, where)
 
     random = [d.field for d in dists if d.random]
     if "samples" in spec:
