@@ -200,8 +200,8 @@ class RecorderParameters:
     )
     flush_period: float = parameter(
         0.1,
-        "write a complete chunk to disk this often (a chunk's index costs about 0.5 us a message:"
-        " a short period keeps each flush well under a 1 kHz loop's period)",
+        "write a complete chunk to disk this often (a short period keeps each flush, and what a"
+        " killed recorder can lose, small)",
         low=0.01,
         high=60.0,
         unit="s",
