@@ -15,13 +15,16 @@ from pathlib import Path
 import pytest
 
 from egeso_smc_ros.nodes.realtime import RealtimeSettings
+from egeso_smc_ros.nodes.scheduling import CPU_DMA_LATENCY, cpu_wake_latency_now
 
 ROOT = Path(__file__).resolve().parents[1]
 SCHEDULING = ROOT / "egeso_smc_ros" / "nodes" / "scheduling.py"
 PROBE = (
     "from scheduling import RealtimeSettings, apply_to_this_thread, current_scheduling\n"
-    "for w in apply_to_this_thread(RealtimeSettings(40, (0,), True)): print('WARN', w)\n"
+    "from scheduling import cpu_wake_latency_now\n"
+    "for w in apply_to_this_thread(RealtimeSettings(40, (0,), True, 0.0)): print('WARN', w)\n"
     "print('NOW', current_scheduling(), sorted(__import__('os').sched_getaffinity(0)))\n"
+    "print('LATENCY', cpu_wake_latency_now())\n"
 )
 
 
@@ -47,18 +50,29 @@ def run_probe(prefix: list[str]) -> list[str]:
     return run.stdout.splitlines()
 
 
-def test_combine_takes_the_highest_priority_every_cpu_and_any_lock() -> None:
+def test_combine_takes_the_highest_priority_every_cpu_any_lock_and_the_shortest_latency() -> None:
     combined = RealtimeSettings.combine(
-        [RealtimeSettings(10, (1,), False), RealtimeSettings(50, (0, 1), True), RealtimeSettings()]
+        [
+            RealtimeSettings(10, (1,), False, 1e-4),
+            RealtimeSettings(50, (0, 1), True),
+            RealtimeSettings(cpu_wake_latency=2e-5),
+        ]
     )
-    assert combined == RealtimeSettings(50, (0, 1), True)
+    assert combined == RealtimeSettings(50, (0, 1), True, 2e-5)
+    assert RealtimeSettings.combine([RealtimeSettings(), RealtimeSettings(5)]).cpu_wake_latency < 0
     assert RealtimeSettings.combine([]) == RealtimeSettings()
 
 
 @pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO needs root or an rtprio limit here")
 def test_priority_affinity_and_lock_are_applied_where_permitted() -> None:
+    """Truth for the wake-up latency: the kernel's own PM QoS value, 0 while the probe holds its
+    request and back to what it was once the probe has ended (the request dies with it)."""
+    before = cpu_wake_latency_now()
+    if before is None or before == 0:
+        pytest.skip(f"{CPU_DMA_LATENCY} unreadable or already held at 0 by another process ({before})")
     lines = run_probe([])
-    assert lines == ["NOW SCHED_FIFO 40 [0]"], lines
+    assert lines == ["NOW SCHED_FIFO 40 [0]", "LATENCY 0"], lines
+    assert cpu_wake_latency_now() == before
 
 
 @pytest.mark.skipif(
@@ -73,7 +87,8 @@ def test_refusal_is_one_clear_warning_each_and_normal_scheduling() -> None:
         "SCHED_FIFO priority 40 refused" in w and "normal scheduling" in w and "limits.conf" in w
         for w in warnings
     ), lines
-    assert lines[-1].startswith("NOW SCHED_OTHER 0"), lines
+    assert any(f"CPU wake-up latency 0 us refused ({CPU_DMA_LATENCY}:" in w for w in warnings), lines
+    assert lines[-2].startswith("NOW SCHED_OTHER 0"), lines
 
 
 def thread_policies(pid: int) -> dict[str, list[str]]:
@@ -122,6 +137,8 @@ def test_the_executor_timer_thread_gets_the_loop_priority(
     fifo = {name: [p for p in ps if p.startswith("SCHED_FIFO")] for name, ps in policies.items()}
     dds_fifo = [name for name, ps in fifo.items() if name.startswith("dds.") and ps]
     assert not dds_fifo, f"DDS threads on SCHED_FIFO: {dds_fifo}"
+    if cpu_wake_latency_now() is not None:  # root: the real-time default's PM QoS request, logged
+        assert "CPU wake-up latency 0 us" in logs, logs
     if priority:
         assert "executor timer thread: SCHED_FIFO 50" in logs, logs
         assert sum(len(ps) for ps in fifo.values()) >= 2, policies  # the main thread and the timer's

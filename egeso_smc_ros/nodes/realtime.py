@@ -3,11 +3,14 @@ offers it: a SCHED_FIFO priority, CPU affinity and locked memory.
 
 Each loop node declares ``thread_priority`` (0 = normal scheduling; default 50 in real time, as
 controller_manager, 0 in lockstep, where a loop that never waits must not hold a core),
-``cpu_affinity`` (CPU indices, empty = any) and ``lock_memory`` (mlockall; default on in real
-time). The process runner applies what its nodes ask (the highest priority, the union of the
-CPUs, memory locked if any asks) to the thread that spins them, just before it spins. Where the
-OS refuses (no CAP_SYS_NICE or rtprio limit, a memlock limit), the node says so in one warning
-and runs with normal scheduling.
+``cpu_affinity`` (CPU indices, empty = any), ``lock_memory`` (mlockall; default on in real
+time) and ``cpu_wake_latency`` (the PM QoS request of :mod:`.scheduling`; default 0 in real time:
+on a machine whose idle CPUs halt, waking one for each delivery cost the 1 kHz loop about as much
+CPU again as its work, bench/bench_ros_loop.py ``--wake-latency``). The process runner applies
+what its nodes ask (the highest priority, the union of the CPUs, memory locked if any asks, the
+shortest wake-up latency) to the thread that spins them, just before it spins. Where the OS
+refuses (no CAP_SYS_NICE or rtprio limit, a memlock limit, no write access to
+/dev/cpu_dma_latency), the node says so in one warning and runs on without it.
 
 The spinning thread gets the priority, and so does the EventsExecutor's timer thread (it fires
 the timers: left at normal priority, every busy neighbour delayed the simulator's and the
@@ -59,6 +62,16 @@ class RealtimeParameters:
         RuntimeDefault("true in realtime, false in lockstep", lambda context: context["timing"] == REALTIME),
         "lock the process's memory (mlockall) in real time",
     )
+    cpu_wake_latency: float = parameter(
+        RuntimeDefault(
+            "0 in realtime, -1 in lockstep", lambda context: 0.0 if context["timing"] == REALTIME else -1.0
+        ),
+        "wake-up latency asked of the kernel's power management while the process runs (PM QoS, "
+        "/dev/cpu_dma_latency; 0 = idle CPUs never sleep; negative = ask nothing)",
+        low=-1.0,
+        high=2000.0,
+        unit="s",
+    )
 
 
 def declare_realtime_parameters(node: Node, timing: str) -> RealtimeSettings:
@@ -69,4 +82,6 @@ def declare_realtime_parameters(node: Node, timing: str) -> RealtimeSettings:
         raise ConfigurationError(
             f"parameter cpu_affinity: {list(values.cpu_affinity)} outside the CPUs 0..{available - 1}"
         )
-    return RealtimeSettings(values.thread_priority, values.cpu_affinity, values.lock_memory)
+    return RealtimeSettings(
+        values.thread_priority, values.cpu_affinity, values.lock_memory, values.cpu_wake_latency
+    )

@@ -17,6 +17,7 @@ ends the process from C shortly after, should the hang hold the GIL (:mod:`.exit
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import io
 import os
@@ -46,6 +47,7 @@ from .exit_timer import arm_exit_timer
 from .scheduling import (
     RealtimeSettings,
     apply_to_this_thread,
+    cpu_wake_latency_now,
     current_scheduling,
     process_threads,
     set_thread_priority,
@@ -276,9 +278,11 @@ def _schedule(nodes: list[Node]) -> RealtimeSettings:
         logger.warning(warning)
     cpus = f", CPUs {list(settings.cpu_affinity)}" if settings.cpu_affinity else ""
     locked = ", memory locked" if settings.lock_memory else ""
-    logger.info(f"loop thread: {current_scheduling()}{cpus}{locked}")
+    latency = cpu_wake_latency_now() if settings.cpu_wake_latency >= 0 else None
+    woken = f", CPU wake-up latency {latency} us" if latency is not None else ""
+    logger.info(f"loop thread: {current_scheduling()}{cpus}{locked}{woken}")
     if settings.priority > 0 and os.sched_getscheduler(0) != os.SCHED_FIFO:  # refused
-        return RealtimeSettings(0, settings.cpu_affinity, settings.lock_memory)
+        return dataclasses.replace(settings, priority=0)
     return settings
 
 
