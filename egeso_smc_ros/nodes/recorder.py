@@ -76,18 +76,21 @@ class Recorder(Node):
         self.get_logger().info(f"recording {len(self.wanted)} topics into {path}")
 
     # ------------------------------------------------------------ discovery
-    def discover(self) -> None:
+    def discover(self, final: bool = False) -> None:
         """Subscribe to each wanted topic once a publisher of it is known; to ground_truth last.
 
         A lockstep simulator starts once the recorder subscribes to ground_truth
         (``required_recorders``). The loop topics are volatile: a topic whose publisher this
         recorder discovers after the start loses its first samples (seen: a controller discovered
         after a whole 2 s run on a loaded machine, its topics empty in the bag). So ground_truth
-        waits for the others, for ``topic_wait`` s at most (a topic nobody publishes)."""
-        for topic in self.wanted:
+        waits for the others, for ``topic_wait`` s at most (a topic nobody publishes), in the
+        same pass once they are in; ``final`` (the run is over) waives the wait: a run shorter
+        than two passes otherwise left ground_truth out of the bag."""
+        others = [t for t in self.wanted if t != self.start_signal]
+        for topic in [*others, self.start_signal] if self.start_signal in self.wanted else others:
             if topic in self.subscribed or topic in self.refused:
                 continue
-            if topic == self.start_signal and not self.others_subscribed():
+            if topic == self.start_signal and not final and not self.others_subscribed():
                 continue
             infos = self.get_publishers_info_by_topic(topic)
             if infos:
@@ -227,6 +230,7 @@ class Recorder(Node):
         """Take what the subscriptions still hold (until 50 ms pass without a message, or
         ``finish_timeout``), then close the bag."""
         deadline = time.monotonic() + self.finish_timeout
+        self.discover(final=True)  # a topic still unsubscribed: its publisher's history, if there
         quiet_since, seen = time.monotonic(), self.writer.total
         while time.monotonic() < deadline and time.monotonic() - quiet_since < 0.05:
             executor.spin_once(timeout_sec=0.01)
