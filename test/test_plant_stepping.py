@@ -155,3 +155,21 @@ def test_latency_of_an_answer_is_measured_once_from_its_publication() -> None:
         s.mark_published(100 + ns, 2.0)
     assert s.latency(100, 3.0) is None  # the oldest is forgotten
     assert math.isclose(s.latency(101, 3.0) or 0.0, 1.0)
+
+
+def test_a_tick_before_the_answer_to_the_last_sample_counts_a_late_command() -> None:
+    """Real time: each tick integrates the period after the sample published at the tick before;
+    if the command answering that sample has not come, the period runs with an older one."""
+    s = stepper(command_timeout=1.0)
+    s.start_realtime(0.0, start_ns=0)
+    first = s.begin_sample()
+    assert s.held_voltage(0.5 * DT) == 0.0 and s.late_commands == 0  # no command yet: start-up
+    s.on_command(0.2 * DT, 1.0, first)
+    periods = s.due_periods(1.0 * DT)
+    assert s.run_periods(s.held_voltage(1.0 * DT), periods) is Step.STEPPED and s.late_commands == 0
+    s.begin_sample()  # sample 1 published; its answer comes after the next tick
+    assert s.held_voltage(2.0 * DT) == 1.0 and s.late_commands == 1
+    s.run_periods(1.0, s.due_periods(2.0 * DT))
+    s.on_command(2.1 * DT, 3.0, DT_NS)  # the late answer to sample 1
+    assert s.begin_sample() == 2 * DT_NS
+    assert s.held_voltage(3.0 * DT) == 3.0 and s.late_commands == 2  # sample 2 still unanswered

@@ -393,3 +393,36 @@ def test_realtime_loop_tracks_the_slfm_step_like_the_core(ros_domain: int, tmp_p
     assert abs(res.y[-1] - res.r[-1]) < 0.02 * abs(res.r[-1])
     assert got["peak_abs_x2"] < 1.5 * ref["peak_abs_x2"]
     assert got["IAE"] == pytest.approx(ref["IAE"], rel=0.1)
+
+
+def test_realtime_in_separate_processes_starts_once_the_loop_can_close(
+    ros_domain: int, tmp_path: Path
+) -> None:
+    """One process a node, real time: the controller advertises its command only with its first
+    set point, so the simulator's run starts once the loop can close. Before, the run started
+    while the set point was still on its way across processes and the plant held 0 V at full
+    error for 0.16-0.3 s: the recorded IAE was 1.24-1.72 x the core's. Truth: the sample of the
+    first command that is not 0 V (the core's first is not 0 V), and the step reached."""
+    duration = 4.0
+    ref = core_sampled("slfm", "proposed", duration)
+    res = closed_loop.run_closed_loop(
+        "slfm",
+        "proposed",
+        "realtime",
+        duration=duration,
+        timeout=RUN_TIMEOUT,
+        bag=tmp_path / "bag",
+        log_dir=tmp_path,
+        layout="separate",
+    )
+    iae = res.indices()["IAE"]
+    ref_iae = ref.indices()["IAE"]
+    late = res.loop["late_commands"] / res.loop["steps"]
+    print(f"\nseparate, real time: IAE {iae:.4f} = {iae / ref_iae:.4f} x core; late {100 * late:.2f} %")
+    # A few samples at 0 V at most (the first command's own way), not the hundreds of a run
+    # that started before its set point or before the command publisher was matched (39).
+    assert ref.u[0] != 0.0
+    assert np.any(res.u != 0.0) and int(np.argmax(res.u != 0.0)) <= 5, res.u[:50]
+    # Not the IAE within a few %: late commands (0.7-12 % of the periods across processes here)
+    # moved it by up to 14 % in one run of eight. It tracks: the end is within 2 % of the step.
+    assert abs(res.y[-1] - res.r[-1]) < 0.02 * abs(res.r[-1])

@@ -316,3 +316,21 @@ class CommandGate:
 
     def destroy(self) -> None:
         self.tagged.destroy()
+
+
+def command_input(
+    node: Node,
+    msg_type: Any,
+    callback: Callable[[bytes], None],
+    qos: QoSProfile,
+    single_source: bool,
+    on_refused_source: Callable[[], None],
+    silence: float,
+) -> tuple[CommandGate | None, Any]:
+    """A plant's ``command`` input: through a :class:`CommandGate` (one source, handed over when
+    its owner is gone) or a plain raw subscription. Returns the gate (or None) and the
+    subscription, whose matched publishers tell when a command can arrive."""
+    if single_source:
+        gate = CommandGate(node, msg_type, "command", callback, qos, on_refused_source, silence, True)
+        return gate, gate.subscription
+    return None, node.create_subscription(msg_type, "command", callback, qos, raw=True)

@@ -11,6 +11,7 @@ through the core, and refused with the reason if that fails (the old gains stay)
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any
 
@@ -61,7 +62,9 @@ class ControllerNode(Node):
         for line in margin_warnings(self.scenario, [self.key], "sampled", self.dt):
             self.get_logger().warning(line)
         qos = loop_subscription_qos(self.timing == LOCKSTEP)
-        self.pub_command = RecordedPublisher(self, JointState, "command")
+        self.pub_command: RecordedPublisher | None = None
+        if self.timing == LOCKSTEP:
+            self.advertise_command()  # lockstep pairs each estimate with its sample's set point
         self.pub_state = RecordedPublisher(self, JointState, "controller_state")
         self.msg_command = JointStateMessage((self.input_joint,))
         self.msg_state = JointStateMessage(STATE_NAMES)
@@ -134,6 +137,15 @@ class ControllerNode(Node):
         self.gains, self.spec = new, spec
         self.get_logger().info(f"gains updated: {new}")
 
+    def advertise_command(self) -> RecordedPublisher:
+        """The command publisher. In real time it comes with the first set point: a simulator
+        waits for a command publisher before it starts its run, and one started earlier ran
+        with 0 V until the set point came (0.16-0.3 s across processes here, a start the core's
+        loop does not have); a plant or bridge holds 0 V meanwhile all the same."""
+        if self.pub_command is None:
+            self.pub_command = RecordedPublisher(self, JointState, "command")
+        return self.pub_command
+
     # ------------------------------------------------------------ inputs
     def on_setpoint(self, data: bytes) -> None:
         try:
@@ -143,6 +155,8 @@ class ControllerNode(Node):
             self.log.warn("setpoint", f"setpoint: dropped ({exc})")
             return
         ns = msg.stamp_ns
+        if self.latest_r is None and self.pub_command is None:
+            self.advertise_command()
         self.latest_r = r
         if self.timing == LOCKSTEP:
             if self.last_ns is not None and ns <= self.last_ns:
@@ -161,7 +175,7 @@ class ControllerNode(Node):
         ns = msg.stamp_ns
         if self.last_ns is not None and ns <= self.last_ns:
             if ns == self.last_ns and self.last_u is not None:  # a re-sent sample: answer it again
-                self.pub_command.publish(self.msg_command.encode(ns, effort=(self.last_u,)))
+                self.advertise_command().publish(self.msg_command.encode(ns, effort=(self.last_u,)))
             return
         est = Estimate(values[: self.n], values[self.n : -1], float(values[-1]))
         if self.timing == LOCKSTEP:
@@ -171,9 +185,9 @@ class ControllerNode(Node):
                 return
         else:
             if self.latest_r is None:
-                # Start-up (real time: the generator's first set point is still on its way).
-                self.get_logger().info("no set point received yet: holding 0 V", once=True)
-                self.pub_command.publish(self.msg_command.encode(ns, effort=(0.0,)))
+                # Start-up (real time: the generator's first set point is still on its way);
+                # no command is advertised yet, so the plant holds 0 V.
+                self.get_logger().info("no set point received yet: no command (0 V held)", once=True)
                 return
             r = self.latest_r
         self.answer(ns, est, r)
@@ -184,10 +198,10 @@ class ControllerNode(Node):
         gap = elapsed_since(self.last_ns, ns, self.dt_ns)
         out = self.sampled.update(t, est, r, elapsed=gap)
         u = out.u
-        if not np.isfinite(u):
+        if not math.isfinite(u):
             self.fault("control law gave a non-finite voltage: sending 0 V")
             u = 0.0
-        self.pub_command.publish(self.msg_command.encode(ns, effort=(u,)))
+        self.advertise_command().publish(self.msg_command.encode(ns, effort=(u,)))
         self.stats.add(time.perf_counter() - start)
         # Published whether anyone listens yet or not: a late recorder gets its history.
         state = (u, out.u_unsaturated, out.sigma, out.sigma_star, float(out.saturated))
@@ -211,7 +225,7 @@ class ControllerNode(Node):
         values = {
             "controller": self.key,
             **self.stats.report(),
-            **published_counts(self.pub_command, self.pub_state),
+            **published_counts(*(p for p in (self.pub_command, self.pub_state) if p is not None)),
             "saturation_active": self.saturated,
             "sigma": self.sigma,
             "dropped_messages": sum(self.log.counts.values()),

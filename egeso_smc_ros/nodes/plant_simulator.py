@@ -24,7 +24,7 @@ from sensor_msgs.msg import JointState
 from ..core.plant import SLFM_JOINTS
 from ..core.uncertainty import perturbed_plant
 from . import diagnostics as diag
-from .command_source import CommandGate
+from .command_source import command_input
 from .messages import JointReader, JointStateMessage, encode_clock, steady_clock
 from .node_parameters import SimulatorParameters
 from .parameters import LOCKSTEP, declare_loop_parameters, declare_parameters
@@ -83,13 +83,10 @@ class PlantSimulator(Node):
         # over once the source is gone: silent for a command timeout (lockstep: the lockstep
         # timeout) or out of the graph.
         silence = params.lockstep_timeout if lockstep else params.command_timeout
-        self.command_gate: CommandGate | None = None
-        if params.single_command_source:
-            self.command_gate = CommandGate(
-                self, JointState, "command", self.on_command, qos, self.publish_diagnostics, silence, True
-            )
-        else:
-            self.create_subscription(JointState, "command", self.on_command, qos, raw=True)
+        one_source = params.single_command_source
+        self.command_gate, self.command_subscription = command_input(
+            self, JointState, self.on_command, qos, one_source, self.publish_diagnostics, silence
+        )
         self.create_subscription(JointState, "disturbance", self.on_disturbance, qos, raw=True)
         self.log = diag.ThrottledLog(self)
         self.sample_wall = 0.0  # wall time the current sample was published
@@ -156,7 +153,7 @@ class PlantSimulator(Node):
             latency = self.stepper.latency(msg.stamp_ns, now)
             if latency is not None:
                 self.latency.add(latency)
-            self.stepper.safety.on_command(now, u)
+            self.stepper.on_command(now, u, msg.stamp_ns)
 
     def on_disturbance(self, data: bytes) -> None:
         try:
@@ -174,7 +171,9 @@ class PlantSimulator(Node):
     def peers_ready(self) -> bool:
         needed = [
             self.pub_measurement.get_subscription_count() > 0,
-            self.count_publishers(self.resolve_topic_name("command")) > 0,
+            # Matched, not only in the graph: a command sent before the match is lost (real
+            # time is best effort), and the run would start on 0 V (seen: 39 samples).
+            self.command_subscription.get_publisher_count() > 0,
             self.pub_truth.get_subscription_count() >= self.params.required_recorders,
         ]
         if self.params.use_disturbance_topic:
@@ -278,6 +277,7 @@ class PlantSimulator(Node):
             "missed_periods": stepper.period_clock.missed,
             **published_counts(*self.recorded_publishers),
             "command_timeouts": stepper.timeouts,
+            "late_commands": stepper.late_commands,
             "latency_p50_s": self.latency.percentile(50),
             "latency_p99_s": self.latency.percentile(99),
             "latency_max_s": self.latency.max(),

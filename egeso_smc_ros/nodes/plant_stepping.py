@@ -97,6 +97,10 @@ class PlantStepper:
         self.finished = False
         self.faults: list[str] = []
         self.timeouts = 0  # real-time ticks with the command timed out, lockstep re-sends
+        self.answered_ns: int | None = None  # real time: the sample the latest command answers
+        # Real-time ticks at which the answer to the sample before had not come: that period ran
+        # with an older command, a delay the core's sampled-data loop does not have.
+        self.late_commands = 0
         self._measured_ns: int | None = None  # the sample the sensors last read (a re-send reuses it)
         self._measured = (0.0, 0.0, 0.0)  # y, theta, alpha as the sensors read them
         self._published: dict[int, float] = {}  # real time: stamp -> wall time published
@@ -136,7 +140,7 @@ class PlantStepper:
         self.sim.step(u, self.w, self.dt)
         self.on_step_time(time.perf_counter() - start)
         self.k += 1
-        if not np.all(np.isfinite(self.sim.x)):
+        if not all(map(math.isfinite, self.sim.x.tolist())):
             self.fault("plant state left the finite range: simulation stopped")
 
     def fault(self, message: str) -> None:
@@ -202,11 +206,19 @@ class PlantStepper:
             return "ok", "running: no command yet, holding 0 V"
         return "ok", "finished" if self.finished else "running"
 
+    def on_command(self, now: float, u: float, answered_ns: int) -> None:
+        """Real time: a command answering sample ``answered_ns`` came at ``now``."""
+        self.safety.on_command(now, u)
+        self.answered_ns = answered_ns
+
     def held_voltage(self, now: float) -> float:
-        """The voltage for the periods due at ``now``: the safety layer's output."""
+        """The voltage for the periods due at ``now``: the safety layer's output (counted as a
+        late command when it does not answer the sample published before them)."""
         u = self.safety.output(now)
         if self.holding_zero(now):
             self.timeouts += 1
+        if self.commanded and self.answered_ns != self.sample_ns:
+            self.late_commands += 1
         return u
 
     def run_periods(self, u: float, periods: int) -> Step:

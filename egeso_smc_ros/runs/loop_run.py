@@ -184,6 +184,7 @@ def loop_figures(record: LoopRecord) -> dict[str, float]:
         "latency_p99_s": number("latency_p99_s"),
         "latency_max_s": number("latency_max_s"),
         "command_timeouts": number("command_timeouts"),
+        "late_commands": number("late_commands"),
         "run_wall_s": record.run_wall,
         "steps_per_s": number("steps") / record.run_wall if record.run_wall > 0 else float("nan"),
         **{f"cpu_percent_{name}": value for name, value in record.cpu_percent.items()},
