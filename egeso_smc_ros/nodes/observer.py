@@ -8,6 +8,7 @@ comes from the scenario entry of the ``controller`` parameter, so observer and c
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any
 
@@ -36,6 +37,7 @@ class ObserverNode(Node):
         self.realtime = declare_realtime_parameters(self, self.timing)  # applied by the runner
         loop = self.scenario.build_loop(self.key)
         plant = self.scenario.plant
+        self.output_row = plant.C[0]  # y = C x, for the innovation on /diagnostics
         params = declare_parameters(self, ObserverParameters, {"scenario": self.scenario})
         self.output_joint, self.innovation_limit = params.output_joint, params.innovation_limit
         self.observer = SampledObserver(loop.observer, loop.x_hat0, self.dt)
@@ -76,13 +78,13 @@ class ObserverNode(Node):
         start = time.perf_counter()
         gap = elapsed_since(self.last_ns, ns, self.dt_ns)
         est = self.observer.update(y, u_prev, elapsed=gap)
-        if not (np.all(np.isfinite(est.x_hat)) and np.all(np.isfinite(est.d_hat))):
+        values = [*est.x_hat.tolist(), *est.d_hat.tolist(), float(est.d_hat_rate)]
+        if not all(map(math.isfinite, values)):  # on the list: numpy's checks cost 3 us a sample
             self.log.warn("diverged", "observer state is non-finite: not publishing")
             return
-        values = [*est.x_hat.tolist(), *est.d_hat.tolist(), float(est.d_hat_rate)]
         self.pub_estimate.publish(self.msg_estimate.encode(ns, values))
         self.stats.add(time.perf_counter() - start)
-        self.innovation = y - float(self.scenario.plant.C[0] @ est.x_hat)
+        self.innovation = y - float(self.output_row @ est.x_hat)
         self.last_ns, self.last_values = ns, values
 
     def publish_diagnostics(self) -> None:
