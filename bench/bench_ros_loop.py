@@ -18,6 +18,7 @@ Usage::
 
     python bench/bench_ros_loop.py [--lockstep-duration S] [--realtime-duration S]
         [--layouts single,composed,separate] [--no-recorder-rows] [--quick]
+    python bench/bench_ros_loop.py --wake-latency --quick   # PM QoS request off/on, side by side
 
 Run it on an otherwise idle machine: every other process competes for the same two cores.
 Targets (issue 9), for the loop nodes in one process (``single`` or ``composed``): lockstep +
@@ -28,12 +29,15 @@ recorder <= 3 x floor per sample; separate + recorder <= 12 x floor; real time +
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import statistics
+import struct
 import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -42,6 +46,7 @@ from domain_coordinator import domain_id
 from egeso_smc_ros.core.metrics import performance_indices
 from egeso_smc_ros.core.scenario import load_scenario
 from egeso_smc_ros.core.simulation import simulate
+from egeso_smc_ros.nodes.scheduling import CPU_DMA_LATENCY, cpu_wake_latency_now
 from egeso_smc_ros.runs.closed_loop import LAYOUTS, run_closed_loop
 
 
@@ -101,6 +106,97 @@ def ping_pong(executor_kind: str, raw: bool, round_trips: int = 3000) -> float:
         rclpy.try_shutdown(context=context)
 
 
+PONG = """
+import sys, time
+import rclpy
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+rclpy.init(args=[])
+node = Node("bench_xpong", start_parameter_services=False)
+qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+pub = node.create_publisher(JointState, "bench_xpong", qos)
+node.create_subscription(JointState, "bench_xping", pub.publish, qos, raw=True)
+executor = EventsExecutor()
+executor.add_node(node)
+end = time.monotonic() + float(sys.argv[1])
+while time.monotonic() < end:
+    executor.spin_once(timeout_sec=0.1)
+"""
+
+
+def cross_process_ping_pong(round_trips: int = 3000) -> float:
+    """Median round trip [s] of a reliable serialized JointState ping-pong between this process
+    and a child (each on an EventsExecutor): the floor of one delivery out and one back across
+    processes, what the ``separate`` layout pays on each of its hops."""
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    child = subprocess.Popen([sys.executable, "-c", PONG, "90"])
+    context = rclpy.Context()
+    rclpy.init(context=context, args=[])
+    node = Node("bench_xping", context=context, start_parameter_services=False)
+    executor = EventsExecutor(context=context)
+    try:
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        publisher = node.create_publisher(JointState, "bench_xping", qos)
+        payload = serialize_message(JointState(name=["servo"], position=[0.5]))
+        times: list[float] = []
+        sent = [0.0]
+
+        def send() -> None:
+            sent[0] = time.perf_counter()
+            publisher.publish(payload)
+
+        def on_pong(_msg: object) -> None:
+            times.append(time.perf_counter() - sent[0])
+            if len(times) < round_trips:
+                send()
+
+        node.create_subscription(JointState, "bench_xpong", on_pong, qos, raw=True)
+        executor.add_node(node)
+        end = time.monotonic() + 30.0
+        while time.monotonic() < end and (
+            publisher.get_subscription_count() == 0 or node.count_publishers("bench_xpong") == 0
+        ):
+            executor.spin_once(timeout_sec=0.01)
+        send()
+        end = time.monotonic() + 60.0
+        while len(times) < round_trips and time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.1)
+        return statistics.median(times[100:]) if len(times) > 200 else float("nan")
+    finally:
+        child.kill()
+        child.wait()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+@contextlib.contextmanager
+def wake_latency_request(seconds: float) -> Iterator[str]:
+    """Hold the kernel's PM QoS CPU wake-up latency at ``seconds`` (negative: hold nothing) while
+    inside, as the loop nodes' ``cpu_wake_latency`` does; yields what is in force, as text."""
+    fd = None
+    if seconds >= 0:
+        try:
+            fd = os.open(CPU_DMA_LATENCY, os.O_WRONLY)
+            os.write(fd, struct.pack("=i", round(seconds * 1e6)))
+        except OSError as exc:
+            print(f"  (cannot hold the wake-up latency: {CPU_DMA_LATENCY}: {exc.strerror})")
+    try:
+        now = cpu_wake_latency_now()
+        yield "unknown" if now is None else f"{now} us"
+    finally:
+        if fd is not None:
+            os.close(fd)
+
+
 # ---------------------------------------------------------------- loop runs
 def lockstep_row(
     args: argparse.Namespace,
@@ -154,16 +250,19 @@ def realtime_row(
     # The IAE needs the samples: from the bag where there is one.
     iae = performance_indices(run.t, run.y - run.r, run.u)["IAE"] if bag else float("nan")
     missed = 100.0 * loop["missed"] / max(loop["steps"], 1.0)
+    late = 100.0 * loop.get("late_commands", float("nan")) / max(loop["steps"], 1.0)
     peak_alpha = float(np.max(np.abs(run.x[:, 1]))) if bag and run.x.shape[1] > 1 else float("nan")
     row = {
         "missed_percent": missed,
         "p99_s": loop["latency_p99_s"],
+        "late_percent": late,
         "iae_ratio": iae / core_iae,
         "peak_alpha": peak_alpha,
     }
     label = label or f"{layout}{' + recorder' if bag else ''}"
     print(
         f"  {label:<22} {loop['steps']:>6.0f} periods, missed {loop['missed']:4.0f} = {missed:5.2f} %, "
+        f"late commands {late:5.2f} %, "
         f"latency p50 {loop['latency_p50_s'] * 1e3:5.3f} p99 {loop['latency_p99_s'] * 1e3:5.3f} "
         f"max {loop['latency_max_s'] * 1e3:6.3f} ms, IAE {iae:.5f} = {row['iae_ratio']:.4f} x core,"
         f" peak |alpha| {peak_alpha:.4f} rad"
@@ -263,6 +362,34 @@ def command_source_rows(args: argparse.Namespace, tmp: Path, floor: float, core_
     return 0
 
 
+def wake_latency_rows(args: argparse.Namespace, tmp: Path, core_iae: float) -> int:
+    """The CPU wake-up latency not asked (-1) and asked at 0 (the real-time default), side by
+    side, twice in alternation: the floors in one process and across processes, then lockstep
+    and real time with the recorder for each of ``args.layouts``, every node asking the same."""
+    layouts = [name for name in args.layouts.split(",") if name]
+    best: dict[tuple[str, float], float] = {}
+    for repeat in range(2):
+        for latency in (-1.0, 0.0):
+            with wake_latency_request(latency) as in_force:
+                asked = "not asked" if latency < 0 else f"{latency * 1e6:.0f} us asked"
+                print(f"\nwake-up latency {asked} (in force: {in_force}), round {repeat + 1}")
+                floor, cross = ping_pong("events", raw=False), cross_process_ping_pong()
+                print(f"  floor {floor * 1e6:.1f} us; across processes (raw) {cross * 1e6:.1f} us")
+                overrides = {"cpu_wake_latency": latency}
+                for layout in layouts:
+                    bag = tmp / f"wake_lock_{layout}_{latency:g}_{repeat}"
+                    row = lockstep_row(args, layout, bag, floor, f"lockstep {layout} + rec", overrides)
+                    key = (layout, latency)
+                    best[key] = min(best.get(key, float("inf")), row["ratio"])
+                for layout in layouts:
+                    bag = tmp / f"wake_rt_{layout}_{latency:g}_{repeat}"
+                    realtime_row(args, layout, bag, core_iae, f"real time {layout} + rec", overrides)
+    print("\nlockstep with the recorder, x its own run's floor (best of 2): not asked -> 0 us")
+    for layout in layouts:
+        print(f"  {layout}: {best[layout, -1.0]:.1f} x -> {best[layout, 0.0]:.1f} x")
+    return 0
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--scenario", default="slfm")
@@ -288,18 +415,29 @@ def main() -> int:
         help="instead of the layout rows: each of --layouts (default single,separate) with the "
         "one-command-source check and without, side by side",
     )
+    parser.add_argument(
+        "--wake-latency",
+        action="store_true",
+        help="instead of the layout rows: each of --layouts (default single,separate) with the CPU "
+        "wake-up latency not asked and asked at 0 (PM QoS), side by side",
+    )
     args = parser.parse_args()
     if args.quick:
         args.lockstep_duration, args.realtime_duration = 3.0, 10.0
     if args.layouts is None:
         args.layouts = (
-            "single" if args.stress else "single,separate" if args.command_source else ",".join(LAYOUTS)
+            "single"
+            if args.stress
+            else "single,separate"
+            if args.command_source or args.wake_latency
+            else ",".join(LAYOUTS)
         )
     layouts = [name for name in args.layouts.split(",") if name]
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     print(
         f"{args.scenario}/{args.controller} on {os.cpu_count()} cores, load average at start "
-        f"{os.getloadavg()[0]:.2f}; layouts {', '.join(layouts)}"
+        f"{os.getloadavg()[0]:.2f}; layouts {', '.join(layouts)}; CPU wake-up latency in force: "
+        f"{cpu_wake_latency_now()} us (real-time loop nodes ask 0 while they run)"
     )
     start = time.monotonic()
     sc = load_scenario(args.scenario)
@@ -314,6 +452,7 @@ def main() -> int:
             "EventsExecutor, message objects (the floor)": ping_pong("events", raw=False),
             "SingleThreadedExecutor, message objects": ping_pong("single", raw=False),
             "EventsExecutor, serialized bytes (raw)": ping_pong("events", raw=True),
+            "two processes, EventsExecutors, serialized bytes": cross_process_ping_pong(),
         }
         floor = floors["EventsExecutor, message objects (the floor)"]
         for label, value in floors.items():
@@ -324,6 +463,8 @@ def main() -> int:
             return stress_rows(args, Path(tmp), core, core_iae)
         if args.command_source:
             return command_source_rows(args, Path(tmp), floor, core_iae)
+        if args.wake_latency:
+            return wake_latency_rows(args, Path(tmp), core_iae)
         recorder_options = [False] if args.no_recorder_rows else [False, True]
         print(f"\nlockstep, {args.lockstep_duration:g} s of sim time")
         lock: dict[tuple[str, bool], dict[str, float]] = {}

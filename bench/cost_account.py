@@ -1,6 +1,14 @@
 """The cost account of a recorded lockstep sample: where each microsecond goes, layout by layout.
 
     python bench/cost_account.py [--duration 10] [--layouts single,composed,separate] [--rate 1000]
+    python bench/cost_account.py --timed [--duration 10] [--layouts single]
+
+``--timed`` measures instead of sampling: every callback, timer, ``publish`` and the functions of
+:data:`TIMED_FUNCTIONS` are wrapped in the bringup's processes (bench/cost_hooks, on PYTHONPATH
+for that run only) and their wall time and calls added up; it prints, per process, µs a sample,
+calls a sample and µs a call of each item, the callbacks' sum against the run's wall time (the
+rest is the executor's take and dispatch, and waiting), beside the floor. The hooks cost about
+0.5 µs a wrapped call, so the run is slower than an unwrapped one by that much per call.
 
 Each layout runs the bringup (SLFM, proposed, lockstep, with the recorder) under py-spy
 (``pip install py-spy``; a sampling profiler that reads the processes from outside, so it sees
@@ -54,6 +62,25 @@ CONCERNS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("node callbacks (own lines)", ("egeso_smc_ros/nodes/",)),
 )
 EXECUTOR = "executor C++ (take, dispatch, DDS, wait)"
+#: Functions on a sample's path that ``--timed`` times (inclusive), besides every callback,
+#: timer and publish.
+TIMED_FUNCTIONS = (
+    "egeso_smc_ros.nodes.plant_simulator:PlantSimulator.publish_sample",
+    "egeso_smc_ros.nodes.plant_stepping:PlantStepper.lockstep_step",
+    "egeso_smc_ros.core.sampled:SampledPlant.step",
+    "egeso_smc_ros.core.sampled:SampledObserver.update",
+    "egeso_smc_ros.core.sampled:SampledController.update",
+    "egeso_smc_ros.nodes.command_source:SourceTaggedSubscription._on_doorbell",
+    "egeso_smc_ros.nodes.command_source:CommandGate._on_message",
+    "egeso_smc_ros.nodes.messages:JointStateMessage.encode",
+    "egeso_smc_ros.nodes.messages:JointReader.decode",
+    "egeso_smc_ros.nodes.messages:JointReader.read",
+    "egeso_smc_ros.nodes.recorded:RecordedPublisher.publish",
+    "egeso_smc_ros.runs.bag:BagWriter.write",
+    "egeso_smc_ros.runs.bag:BagWriter.flush",
+    "egeso_smc_ros.nodes.diagnostics:SampleStats.add",
+    "egeso_smc_ros.nodes.diagnostics:LatencyHistogram.add",
+)
 RCLPY = "rclpy Python (executor side)"
 
 
@@ -106,12 +133,82 @@ def run_layout(
     return account(raw), wall
 
 
+def run_timed(layout: str, duration: float, folder: Path) -> tuple[dict[str, dict[str, list[float]]], float]:
+    """One bringup with the timing hooks; (process -> item -> [seconds, calls], the run's wall
+    time a sample [s])."""
+    dumps = Path(tempfile.mkdtemp(prefix=f"timed_{layout}_", dir=folder))
+    report = dumps / "report.json"
+    hooks = str(Path(__file__).resolve().parent / "cost_hooks")
+    env = {
+        **os.environ,
+        "PYTHONPATH": os.pathsep.join(filter(None, (hooks, str(ROOT), os.environ.get("PYTHONPATH")))),
+        "EGESO_COST_ACCOUNT": str(dumps),
+        "EGESO_COST_FUNCTIONS": ",".join(TIMED_FUNCTIONS),
+    }
+    command = [sys.executable, "-m", "egeso_smc_ros.bringup", "--scenario", "slfm"]
+    command += ["--controller", "proposed", "--mode", "lockstep", "--duration", str(duration)]
+    command += ["--layout", layout]
+    command += ["--bag-dir", str(folder / "bags"), "--json", str(report)]
+    done = subprocess.run(command, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    if done.returncode != 0:
+        raise SystemExit(f"{layout}: {' '.join(command)} failed:\n{done.stdout[-2000:]}{done.stderr[-2000:]}")
+    import json
+
+    loop = json.loads(report.read_text()).get("loop", {})
+    wall = float(loop.get("run_wall_s", "nan")) / max(float(loop.get("steps", 1)), 1.0)
+    found = {}
+    for path in dumps.glob("[0-9]*.json"):
+        data = json.loads(path.read_text())
+        argv = data["argv"]
+        if Path(argv[0]).stem == "bringup":
+            continue  # the bringup's own monitor
+        ros_args = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
+        found[" ".join([Path(argv[0]).stem, *argv[1:ros_args]])] = data["totals"]
+    return found, wall
+
+
+def print_timed(layout: str, found: dict[str, dict[str, list[float]]], wall: float, floor: float) -> None:
+    """Each process's items, as µs a sample (the samples its dumps saw: calls of the measurement's
+    publish or callback), calls a sample and µs a call; then the callbacks' sum against the wall."""
+    counts = [c for t in found.values() for item, (_, c) in t.items() if item.endswith("measurement")]
+    samples = int(max(counts, default=1))
+    print(f"\n{layout}: {samples} samples timed; wall time of the run {wall * 1e6:.1f} us a sample")
+    print(f"  {'us a sample':>11s} {'calls':>6s} {'us a call':>9s}  item (process)")
+    callbacks = 0.0
+    for process, totals in sorted(found.items()):
+        for item, (seconds, calls) in sorted(totals.items(), key=lambda kv: -kv[1][0]):
+            per_sample = seconds / samples * 1e6
+            if item.startswith(("callback", "timer")):
+                callbacks += per_sample
+            if per_sample >= 0.2:
+                cells = f"{per_sample:11.1f} {calls / samples:6.2f} {seconds / calls * 1e6:9.2f}"
+                print(f"  {cells}  {item} ({process})")
+    print(f"  callbacks and timers, summed (inclusive; they do not nest): {callbacks:.1f} us a sample")
+    rest = wall * 1e6 - callbacks
+    print(f"  the rest of the wall time (executor take and dispatch, waiting): {rest:.1f} us")
+    print(f"  wall = {wall * 1e6 / floor:.2f} x the floor ({floor:.1f} us)")
+
+
+def floor_and_core(duration: float) -> tuple[float, float]:
+    """The floor (an in-process JointState round trip, as bench_ros_loop.py measures it) and the
+    core's sampled-data loop alone, both in µs (a round trip, a sample), in this DDS domain."""
+    scenario = load_scenario("slfm")
+    n = round(duration / scenario.step) + 1
+    floor = ping_pong("events", raw=False) * 1e6
+    t0 = time.perf_counter()
+    simulate(scenario.build_loop("proposed"), duration, scenario.step, mode="sampled")
+    return floor, (time.perf_counter() - t0) / n * 1e6
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=10.0)
     parser.add_argument("--layouts", default="single,composed,separate")
     parser.add_argument("--rate", type=int, default=1000)
+    parser.add_argument("--timed", action="store_true", help="wrap and time instead of sampling (no py-spy)")
     args = parser.parse_args()
+    if args.timed:
+        return main_timed(args)
     if shutil.which("py-spy") is None:
         print("cost_account: needs py-spy on PATH (pip install py-spy)", file=sys.stderr)
         return 2
@@ -122,10 +219,7 @@ def main() -> int:
     with domain_coordinator.domain_id() as domain, tempfile.TemporaryDirectory() as tmp:
         os.environ["ROS_DOMAIN_ID"] = str(domain)
         os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-        floor = ping_pong("events", raw=False) * 1e6
-        t0 = time.perf_counter()
-        simulate(scenario.build_loop("proposed"), args.duration, scenario.step, mode="sampled")
-        core = (time.perf_counter() - t0) / n * 1e6
+        floor, core = floor_and_core(args.duration)
         short = args.duration / 5
         n_short = round(short / scenario.step) + 1
         rows = {}
@@ -161,6 +255,21 @@ def main() -> int:
     for layout, (found, _) in rows.items():
         seen = ", ".join(f"{p} ({sum(c.values())} samples)" for p, c in found.items())
         print(f"{layout}: {seen}")
+    return 0
+
+
+def main_timed(args: argparse.Namespace) -> int:
+    import domain_coordinator
+
+    with domain_coordinator.domain_id() as domain, tempfile.TemporaryDirectory() as tmp:
+        os.environ["ROS_DOMAIN_ID"] = str(domain)
+        os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        floor, core = floor_and_core(args.duration)
+        print(f"recorded lockstep SLFM, proposed, {args.duration:g} s, every callback timed")
+        print(f"floor: JointState round trip in one process {floor:.1f} us; the core alone {core:.1f} us")
+        for layout in args.layouts.split(","):
+            found, wall = run_timed(layout, args.duration, Path(tmp))
+            print_timed(layout, found, wall, floor)
     return 0
 
 

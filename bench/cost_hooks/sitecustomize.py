@@ -1,0 +1,85 @@
+"""Timing hooks for ``bench/cost_account.py --timed``: active only where EGESO_COST_ACCOUNT names a
+folder (the bench puts this folder on PYTHONPATH for the processes of one bringup).
+
+Every subscription and timer callback, every ``Publisher.publish`` and the functions named in
+EGESO_COST_FUNCTIONS (``module:Class.method``, comma-separated) are wrapped to add up their wall
+time and calls; each process writes its totals to ``<folder>/<pid>.json`` twice a second (the
+runner ends processes with ``os._exit``, so there is no exit hook to rely on). Times are
+inclusive: a callback's time contains what it publishes and the functions it calls.
+"""
+
+from __future__ import annotations
+
+import os
+
+if os.environ.get("EGESO_COST_ACCOUNT"):
+    import importlib
+    import json
+    import sys
+    import threading
+    import time
+
+    import rclpy.node
+    import rclpy.publisher
+
+    _FOLDER = os.environ["EGESO_COST_ACCOUNT"]
+    _TOTALS: dict[str, list[float]] = {}  # item -> [seconds, calls]
+    _clock = time.perf_counter
+
+    def _add(item: str, seconds: float) -> None:
+        entry = _TOTALS.get(item)
+        if entry is None:
+            _TOTALS[item] = [seconds, 1]
+        else:
+            entry[0] += seconds
+            entry[1] += 1
+
+    def _timed(function, item: str):  # type: ignore[no-untyped-def]
+        def wrapper(*args, **kwargs):  # type: ignore[no-untyped-def]
+            start = _clock()
+            try:
+                return function(*args, **kwargs)
+            finally:
+                _add(item, _clock() - start)
+
+        return wrapper
+
+    _subscribe = rclpy.node.Node.create_subscription
+    _timer = rclpy.node.Node.create_timer
+    _publish = rclpy.publisher.Publisher.publish
+
+    def create_subscription(self, msg_type, topic, callback, *args, **kwargs):  # type: ignore[no-untyped-def]
+        item = f"callback {self.get_name()} <- {topic}"
+        return _subscribe(self, msg_type, topic, _timed(callback, item), *args, **kwargs)
+
+    def create_timer(self, period, callback, *args, **kwargs):  # type: ignore[no-untyped-def]
+        item = f"timer {self.get_name()} every {period:g} s"
+        return _timer(self, period, _timed(callback, item), *args, **kwargs)
+
+    def publish(self, msg):  # type: ignore[no-untyped-def]
+        start = _clock()
+        try:
+            return _publish(self, msg)
+        finally:
+            _add(f"publish {self.topic_name}", _clock() - start)
+
+    rclpy.node.Node.create_subscription = create_subscription
+    rclpy.node.Node.create_timer = create_timer
+    rclpy.publisher.Publisher.publish = publish
+    for spec in filter(None, os.environ.get("EGESO_COST_FUNCTIONS", "").split(",")):
+        module_name, _, attribute = spec.partition(":")
+        owner_name, _, name = attribute.rpartition(".")
+        module = importlib.import_module(module_name)
+        owner = getattr(module, owner_name) if owner_name else module
+        setattr(owner, name, _timed(getattr(owner, name), f"function {attribute}"))
+
+    def _dump() -> None:
+        path = os.path.join(_FOLDER, f"{os.getpid()}.json")
+        while True:
+            time.sleep(0.5)
+            with open(path + ".tmp", "w") as f:
+                # list() of the items is one step under the GIL: safe beside the loop thread.
+                json.dump({"argv": sys.argv, "totals": dict(list(_TOTALS.items()))}, f)
+            os.replace(path + ".tmp", path)
+
+    threading.Thread(target=_dump, name="cost_account_dump", daemon=True).start()
