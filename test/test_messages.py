@@ -184,6 +184,32 @@ def test_histogram_percentile_is_within_its_resolution_above_the_true_one(
     assert hist.max() == max(samples)
 
 
+def walk_every_bin(hist: LatencyHistogram, q: float) -> float:
+    """The percentile by walking every bin in turn (the second method)."""
+    rank, seen = q / 100.0 * hist.count, 0
+    for index, n in enumerate(hist.bins):
+        seen += n
+        if seen >= rank and n:
+            return min(hist.low * math.exp(index * hist._log_step), hist.max())
+    return hist.max()
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(st.floats(1e-9, 1e3, allow_nan=False), min_size=1, max_size=300),
+    st.sampled_from([0, 1, 50, 99, 99.9, 100]),
+)
+def test_histogram_block_walk_finds_the_bin_a_walk_of_every_bin_finds(samples: list[float], q: float) -> None:
+    """Samples below the lowest bin, above the highest, on block edges: the same bin either way,
+    and the block sums stay the sums of their bins."""
+    hist = LatencyHistogram()
+    for s in samples:
+        hist.add(s)
+    assert hist.percentile(q) == walk_every_bin(hist, q)
+    blocks = [sum(hist.bins[i : i + hist.BLOCK]) for i in range(0, len(hist.bins), hist.BLOCK)]
+    assert hist.blocks[: len(blocks)] == blocks and sum(hist.blocks) == hist.count
+
+
 def test_histogram_of_nothing_is_nan_and_of_a_spread_matches_numpy() -> None:
     hist = LatencyHistogram()
     assert math.isnan(hist.percentile(50)) and math.isnan(hist.max())

@@ -61,15 +61,21 @@ class ThrottledLog:
 class LatencyHistogram:
     """Durations of a whole run in log-spaced bins, for p50/p99/max on /diagnostics.
 
-    Adding is O(1) and a percentile walks the bins once, so reporting never stalls a 1 kHz loop
-    (a percentile of a long list of samples took milliseconds). A percentile is the upper edge
-    of its bin: at most ``resolution`` (relative) above the true value, never below it.
+    Adding is O(1). A percentile walks blocks of :attr:`BLOCK` bins, then the bins of one block:
+    walking all 2084 bins cost about 100 us a percentile, reports on a 1 kHz loop's thread that
+    made it miss periods. A percentile is the upper edge of its bin: at most ``resolution``
+    (relative) above the true value, never below it.
     """
+
+    _BLOCK_SHIFT = 6
+    #: Bins a block (a power of two: a bin's block is its index shifted).
+    BLOCK = 1 << _BLOCK_SHIFT
 
     def __init__(self, low: float = 1e-7, high: float = 100.0, resolution: float = 0.01) -> None:
         self.low = low
         self._log_step = math.log1p(resolution)
         self.bins = [0] * (int(math.log(high / low) / self._log_step) + 2)
+        self.blocks = [0] * ((len(self.bins) >> self._BLOCK_SHIFT) + 1)  # the sum of each block's bins
         self.count = 0
         self._max = -math.inf
 
@@ -79,14 +85,25 @@ class LatencyHistogram:
         else:
             index = min(int(math.log(value / self.low) / self._log_step) + 1, len(self.bins) - 1)
         self.bins[index] += 1
+        self.blocks[index >> self._BLOCK_SHIFT] += 1
         self.count += 1
         self._max = max(self._max, value)
 
     def percentile(self, q: float) -> float:
         if not self.count:
             return float("nan")
+        # The first bin, not empty, with at least the rank at or below it lies in the first
+        # block, not empty, with the rank at or below its end.
         rank, seen = q / 100.0 * self.count, 0
-        for index, n in enumerate(self.bins):
+        for block, n in enumerate(self.blocks):
+            if n and seen + n >= rank:
+                break
+            seen += n
+        else:
+            return self._max
+        first = block << self._BLOCK_SHIFT
+        for index in range(first, min(first + self.BLOCK, len(self.bins))):
+            n = self.bins[index]
             seen += n
             if seen >= rank and n:
                 edge = self.low * math.exp(index * self._log_step)
