@@ -94,11 +94,12 @@ class LatencyHistogram:
             return float("nan")
         # The first bin, not empty, with at least the rank at or below it lies in the first
         # block, not empty, with the rank at or below its end.
-        rank, seen = q / 100.0 * self.count, 0
-        for block, n in enumerate(self.blocks):
+        rank, seen, block = q / 100.0 * self.count, 0, 0
+        for n in self.blocks:
             if n and seen + n >= rank:
                 break
             seen += n
+            block += 1
         else:
             return self._max
         first = block << self._BLOCK_SHIFT
