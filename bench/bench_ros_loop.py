@@ -37,8 +37,9 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from domain_coordinator import domain_id
@@ -51,6 +52,43 @@ from egeso_smc_ros.runs.closed_loop import LAYOUTS, run_closed_loop
 
 
 # ---------------------------------------------------------------- the floor
+def _median_round_trip(
+    executor: Any,
+    node: Any,
+    publisher: Any,
+    payload: object,
+    pong_topic: str,
+    qos: Any,
+    raw: bool,
+    matched: Callable[[], bool],
+    round_trips: int,
+) -> float:
+    """Median round trip [s]: ``payload`` out on ``publisher``, the answer back on
+    ``pong_topic``, the next sent from the answer's callback; the first 100 left out (warm-up)."""
+    times: list[float] = []
+    sent = [0.0]
+
+    def send() -> None:
+        sent[0] = time.perf_counter()
+        publisher.publish(payload)
+
+    def on_pong(_msg: object) -> None:
+        times.append(time.perf_counter() - sent[0])
+        if len(times) < round_trips:
+            send()
+
+    node.create_subscription(publisher.msg_type, pong_topic, on_pong, qos, raw=raw)
+    executor.add_node(node)
+    end = time.monotonic() + 30.0
+    while not matched() and time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.01)
+    send()
+    end = time.monotonic() + 60.0
+    while len(times) < round_trips and time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.1)
+    return statistics.median(times[100:]) if len(times) > 200 else float("nan")
+
+
 def ping_pong(executor_kind: str, raw: bool, round_trips: int = 3000) -> float:
     """Median round trip [s] of a reliable JointState ping-pong between two nodes in this
     process on one executor."""
@@ -73,32 +111,15 @@ def ping_pong(executor_kind: str, raw: bool, round_trips: int = 3000) -> float:
         pub_pong = pong.create_publisher(JointState, "bench_pong", qos)
         msg = JointState(name=["servo"], position=[0.5])
         payload = serialize_message(msg) if raw else msg
-        times: list[float] = []
-        sent = [0.0]
-
-        def send() -> None:
-            sent[0] = time.perf_counter()
-            pub_ping.publish(payload)
-
-        def on_pong(_msg: object) -> None:
-            times.append(time.perf_counter() - sent[0])
-            if len(times) < round_trips:
-                send()
-
         pong.create_subscription(JointState, "bench_ping", pub_pong.publish, qos, raw=raw)
-        ping.create_subscription(JointState, "bench_pong", on_pong, qos, raw=raw)
-        executor.add_node(ping)
         executor.add_node(pong)
-        end = time.monotonic() + 10.0
-        while (pub_ping.get_subscription_count() == 0 or pub_pong.get_subscription_count() == 0) and (
-            time.monotonic() < end
-        ):
-            executor.spin_once(timeout_sec=0.01)
-        send()
-        end = time.monotonic() + 60.0
-        while len(times) < round_trips and time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.1)
-        return statistics.median(times[100:]) if len(times) > 200 else float("nan")
+
+        def matched() -> bool:
+            return pub_ping.get_subscription_count() > 0 and pub_pong.get_subscription_count() > 0
+
+        return _median_round_trip(
+            executor, ping, pub_ping, payload, "bench_pong", qos, raw, matched, round_trips
+        )
     finally:
         executor.shutdown()
         ping.destroy_node()
@@ -146,30 +167,13 @@ def cross_process_ping_pong(round_trips: int = 3000) -> float:
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         publisher = node.create_publisher(JointState, "bench_xping", qos)
         payload = serialize_message(JointState(name=["servo"], position=[0.5]))
-        times: list[float] = []
-        sent = [0.0]
 
-        def send() -> None:
-            sent[0] = time.perf_counter()
-            publisher.publish(payload)
+        def matched() -> bool:
+            return publisher.get_subscription_count() > 0 and node.count_publishers("bench_xpong") > 0
 
-        def on_pong(_msg: object) -> None:
-            times.append(time.perf_counter() - sent[0])
-            if len(times) < round_trips:
-                send()
-
-        node.create_subscription(JointState, "bench_xpong", on_pong, qos, raw=True)
-        executor.add_node(node)
-        end = time.monotonic() + 30.0
-        while time.monotonic() < end and (
-            publisher.get_subscription_count() == 0 or node.count_publishers("bench_xpong") == 0
-        ):
-            executor.spin_once(timeout_sec=0.01)
-        send()
-        end = time.monotonic() + 60.0
-        while len(times) < round_trips and time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.1)
-        return statistics.median(times[100:]) if len(times) > 200 else float("nan")
+        return _median_round_trip(
+            executor, node, publisher, payload, "bench_xpong", qos, True, matched, round_trips
+        )
     finally:
         child.kill()
         child.wait()

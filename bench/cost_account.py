@@ -1,7 +1,7 @@
 """The cost account of a recorded lockstep sample: where each microsecond goes, layout by layout.
 
     python bench/cost_account.py [--duration 10] [--layouts single,composed,separate] [--rate 1000]
-    python bench/cost_account.py --timed [--duration 10] [--layouts single]
+    python bench/cost_account.py --timed [--duration 10] [--layouts single] [--timing realtime]
 
 ``--timed`` measures instead of sampling: every callback, timer, ``publish`` and the functions of
 :data:`TIMED_FUNCTIONS` are wrapped in the bringup's processes (bench/cost_hooks, on PYTHONPATH
@@ -9,6 +9,9 @@ for that run only) and their wall time and calls added up; it prints, per proces
 calls a sample and µs a call of each item, the callbacks' sum against the run's wall time (the
 rest is the executor's take and dispatch, and waiting), beside the floor. The hooks cost about
 0.5 µs a wrapped call, so the run is slower than an unwrapped one by that much per call.
+``--timing realtime`` runs the loop at 1 kHz instead and adds the calls longer than 0.3 ms
+(EGESO_COST_LONG) a minute, item by item, beside the periods the run missed: a period is missed
+when the loop thread is busy for about a period, so these are the candidates.
 
 Each layout runs the bringup (SLFM, proposed, lockstep, with the recorder) under py-spy
 (``pip install py-spy``; a sampling profiler that reads the processes from outside, so it sees
@@ -133,9 +136,11 @@ def run_layout(
     return account(raw), wall
 
 
-def run_timed(layout: str, duration: float, folder: Path) -> tuple[dict[str, dict[str, list[float]]], float]:
-    """One bringup with the timing hooks; (process -> item -> [seconds, calls], the run's wall
-    time a sample [s])."""
+def run_timed(
+    layout: str, duration: float, folder: Path, timing: str = "lockstep"
+) -> tuple[dict[str, dict[str, list[float]]], dict[str, float]]:
+    """One bringup with the timing hooks; (process -> item -> [seconds, calls, longest call,
+    long calls], the run's loop figures with ``wall_a_sample`` [s])."""
     dumps = Path(tempfile.mkdtemp(prefix=f"timed_{layout}_", dir=folder))
     report = dumps / "report.json"
     hooks = str(Path(__file__).resolve().parent / "cost_hooks")
@@ -146,7 +151,7 @@ def run_timed(layout: str, duration: float, folder: Path) -> tuple[dict[str, dic
         "EGESO_COST_FUNCTIONS": ",".join(TIMED_FUNCTIONS),
     }
     command = [sys.executable, "-m", "egeso_smc_ros.bringup", "--scenario", "slfm"]
-    command += ["--controller", "proposed", "--mode", "lockstep", "--duration", str(duration)]
+    command += ["--controller", "proposed", "--mode", timing, "--duration", str(duration)]
     command += ["--layout", layout]
     command += ["--bag-dir", str(folder / "bags"), "--json", str(report)]
     done = subprocess.run(command, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
@@ -155,7 +160,7 @@ def run_timed(layout: str, duration: float, folder: Path) -> tuple[dict[str, dic
     import json
 
     loop = json.loads(report.read_text()).get("loop", {})
-    wall = float(loop.get("run_wall_s", "nan")) / max(float(loop.get("steps", 1)), 1.0)
+    loop["wall_a_sample"] = float(loop.get("run_wall_s", "nan")) / max(float(loop.get("steps", 1)), 1.0)
     found = {}
     for path in dumps.glob("[0-9]*.json"):
         data = json.loads(path.read_text())
@@ -164,19 +169,19 @@ def run_timed(layout: str, duration: float, folder: Path) -> tuple[dict[str, dic
             continue  # the bringup's own monitor
         ros_args = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
         found[" ".join([Path(argv[0]).stem, *argv[1:ros_args]])] = data["totals"]
-    return found, wall
+    return found, loop
 
 
 def print_timed(layout: str, found: dict[str, dict[str, list[float]]], wall: float, floor: float) -> None:
     """Each process's items, as µs a sample (the samples its dumps saw: calls of the measurement's
     publish or callback), calls a sample and µs a call; then the callbacks' sum against the wall."""
-    counts = [c for t in found.values() for item, (_, c) in t.items() if item.endswith("measurement")]
+    counts = [c for t in found.values() for item, (_, c, *_) in t.items() if item.endswith("measurement")]
     samples = int(max(counts, default=1))
     print(f"\n{layout}: {samples} samples timed; wall time of the run {wall * 1e6:.1f} us a sample")
     print(f"  {'us a sample':>11s} {'calls':>6s} {'us a call':>9s}  item (process)")
     callbacks = 0.0
     for process, totals in sorted(found.items()):
-        for item, (seconds, calls) in sorted(totals.items(), key=lambda kv: -kv[1][0]):
+        for item, (seconds, calls, *_) in sorted(totals.items(), key=lambda kv: -kv[1][0]):
             per_sample = seconds / samples * 1e6
             if item.startswith(("callback", "timer")):
                 callbacks += per_sample
@@ -187,6 +192,24 @@ def print_timed(layout: str, found: dict[str, dict[str, list[float]]], wall: flo
     rest = wall * 1e6 - callbacks
     print(f"  the rest of the wall time (executor take and dispatch, waiting): {rest:.1f} us")
     print(f"  wall = {wall * 1e6 / floor:.2f} x the floor ({floor:.1f} us)")
+
+
+def print_long_calls(found: dict[str, dict[str, list[float]]], loop: dict[str, float]) -> None:
+    """Real time: the items with calls longer than the hooks' threshold (EGESO_COST_LONG), a
+    minute, with each one's longest, beside the periods the run missed."""
+    minutes = float(loop.get("run_wall_s", "nan")) / 60.0
+    steps, missed = float(loop.get("steps", 0)), float(loop.get("missed_periods", 0))
+    share = 100 * missed / max(steps, 1.0)
+    print(f"\n  missed periods: {missed:.0f} of {steps:.0f} ({share:.3f} %, {missed / minutes:.1f} a minute)")
+    print(f"  long calls (> {float(os.environ.get('EGESO_COST_LONG', '0.0003')) * 1e3:g} ms), a minute:")
+    rows = [
+        (entry[3] / minutes, entry[2], item, process)
+        for process, totals in found.items()
+        for item, entry in totals.items()
+        if len(entry) > 3 and entry[3]
+    ]
+    for per_minute, longest, item, process in sorted(rows, reverse=True):
+        print(f"  {per_minute:9.1f} a minute, longest {longest * 1e3:6.2f} ms  {item} ({process})")
 
 
 def floor_and_core(duration: float) -> tuple[float, float]:
@@ -206,6 +229,12 @@ def main() -> int:
     parser.add_argument("--layouts", default="single,composed,separate")
     parser.add_argument("--rate", type=int, default=1000)
     parser.add_argument("--timed", action="store_true", help="wrap and time instead of sampling (no py-spy)")
+    parser.add_argument(
+        "--timing",
+        choices=("lockstep", "realtime"),
+        default="lockstep",
+        help="with --timed: realtime also lists the long calls a minute beside the missed periods",
+    )
     args = parser.parse_args()
     if args.timed:
         return main_timed(args)
@@ -265,11 +294,13 @@ def main_timed(args: argparse.Namespace) -> int:
         os.environ["ROS_DOMAIN_ID"] = str(domain)
         os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
         floor, core = floor_and_core(args.duration)
-        print(f"recorded lockstep SLFM, proposed, {args.duration:g} s, every callback timed")
+        print(f"recorded {args.timing} SLFM, proposed, {args.duration:g} s, every callback timed")
         print(f"floor: JointState round trip in one process {floor:.1f} us; the core alone {core:.1f} us")
         for layout in args.layouts.split(","):
-            found, wall = run_timed(layout, args.duration, Path(tmp))
-            print_timed(layout, found, wall, floor)
+            found, loop = run_timed(layout, args.duration, Path(tmp), args.timing)
+            print_timed(layout, found, loop["wall_a_sample"], floor)
+            if args.timing == "realtime":
+                print_long_calls(found, loop)
     return 0
 
 

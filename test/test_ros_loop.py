@@ -360,6 +360,20 @@ def test_rejected_parameter_exits_2_with_one_line(ros_domain: int, tmp_path: Pat
     exits_2_with_one_line(procs, starts="[egeso_smc_ros] parameter", culprit=override.split(":=")[0])
 
 
+def realtime_slfm_run(tmp_path: Path, duration: float, layout: str) -> LoopRun:
+    """The proposed scheme on the SLFM step in real time, recorded, in ``layout``."""
+    return closed_loop.run_closed_loop(
+        "slfm",
+        "proposed",
+        "realtime",
+        duration=duration,
+        timeout=RUN_TIMEOUT,
+        bag=tmp_path / "bag",
+        log_dir=tmp_path,
+        layout=layout,
+    )
+
+
 # ---------------------------------------------------------------- 7. real time tracks the step
 def test_realtime_loop_tracks_the_slfm_step_like_the_core(ros_domain: int, tmp_path: Path) -> None:
     """Real time at 1 kHz (wall timer, command held, late periods integrated; the loop thread on
@@ -370,15 +384,7 @@ def test_realtime_loop_tracks_the_slfm_step_like_the_core(ros_domain: int, tmp_p
     duration = 4.0
     scenario = load_scenario("slfm")
     ref = core_sampled("slfm", "proposed", duration).summary(scenario.transient_end)
-    res = closed_loop.run_closed_loop(
-        "slfm",
-        "proposed",
-        "realtime",
-        duration=duration,
-        timeout=RUN_TIMEOUT,
-        bag=tmp_path / "bag",
-        log_dir=tmp_path,
-    )
+    res = realtime_slfm_run(tmp_path, duration, "single")
     got = res.indices(scenario.transient_end)
     print(
         f"\nreal time: settling {got['settling_time_s']:.3f} s (core {ref['settling_time_s']:.3f}), "
@@ -405,16 +411,7 @@ def test_realtime_in_separate_processes_starts_once_the_loop_can_close(
     first command that is not 0 V (the core's first is not 0 V), and the step reached."""
     duration = 4.0
     ref = core_sampled("slfm", "proposed", duration)
-    res = closed_loop.run_closed_loop(
-        "slfm",
-        "proposed",
-        "realtime",
-        duration=duration,
-        timeout=RUN_TIMEOUT,
-        bag=tmp_path / "bag",
-        log_dir=tmp_path,
-        layout="separate",
-    )
+    res = realtime_slfm_run(tmp_path, duration, "separate")
     iae = res.indices()["IAE"]
     ref_iae = ref.indices()["IAE"]
     late = res.loop["late_commands"] / res.loop["steps"]

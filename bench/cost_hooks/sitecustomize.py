@@ -3,7 +3,9 @@ folder (the bench puts this folder on PYTHONPATH for the processes of one bringu
 
 Every subscription and timer callback, every ``Publisher.publish`` and the functions named in
 EGESO_COST_FUNCTIONS (``module:Class.method``, comma-separated) are wrapped to add up their wall
-time and calls; each process writes its totals to ``<folder>/<pid>.json`` twice a second (the
+time and calls, and to keep each item's longest call and its calls longer than
+EGESO_COST_LONG seconds (default 0.3 ms: in real time a call that long on the loop thread is
+most of a 1 kHz period); each process writes its totals to ``<folder>/<pid>.json`` twice a second (the
 runner ends processes with ``os._exit``, so there is no exit hook to rely on). Times are
 inclusive: a callback's time contains what it publishes and the functions it calls.
 """
@@ -23,16 +25,21 @@ if os.environ.get("EGESO_COST_ACCOUNT"):
     import rclpy.publisher
 
     _FOLDER = os.environ["EGESO_COST_ACCOUNT"]
-    _TOTALS: dict[str, list[float]] = {}  # item -> [seconds, calls]
+    _TOTALS: dict[str, list[float]] = {}  # item -> [seconds, calls, longest, long calls]
+    _LONG = float(os.environ.get("EGESO_COST_LONG", "0.0003"))
     _clock = time.perf_counter
 
     def _add(item: str, seconds: float) -> None:
         entry = _TOTALS.get(item)
         if entry is None:
-            _TOTALS[item] = [seconds, 1]
+            _TOTALS[item] = [seconds, 1, seconds, int(seconds > _LONG)]
         else:
             entry[0] += seconds
             entry[1] += 1
+            if seconds > entry[2]:
+                entry[2] = seconds
+            if seconds > _LONG:
+                entry[3] += 1
 
     def _timed(function, item: str):  # type: ignore[no-untyped-def]
         def wrapper(*args, **kwargs):  # type: ignore[no-untyped-def]
