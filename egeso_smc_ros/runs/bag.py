@@ -145,6 +145,8 @@ class BagWriter:
         """Write the summary and metadata.yaml; the bag is complete afterwards."""
         if not self.closed:
             self.closed = True
+            if self._append is not None:
+                self.flush()  # the appender's last chunk: its index is the appender's own
             self.writer.close()
 
 

@@ -17,6 +17,8 @@ keeps the library's own ``write``.
 from __future__ import annotations
 
 import struct
+import sys
+from array import array
 from collections import defaultdict
 from io import BytesIO
 from typing import Any
@@ -33,6 +35,7 @@ MESSAGE_FIELDS = 22
 CHUNK_LIMIT = 2**20
 CHUNK_OPCODE, MESSAGE_INDEX_OPCODE = 0x06, 0x07
 RECORD_HEADER = struct.Struct("<BQ")  # opcode, record length
+INDEX_HEADER = struct.Struct("<HI")  # Message Index: channel id, bytes of (log time, offset) pairs
 
 
 class McapAppender:
@@ -41,6 +44,12 @@ class McapAppender:
     def __init__(self, writer: Any) -> None:
         self.writer = writer
         self.storage: McapWriter = writer.storage
+        # The open chunk's message index, channel by channel, as the (log time, offset) uint64
+        # pairs its Message Index record holds, packed as they come: packing them all at the
+        # flush cost ~0.17 us a message, a 0.1 s flush at 1 kHz about 170 us on the loop thread.
+        # (rosbags keeps its own in chunk.msgs; the appender closes every chunk it wrote into:
+        # BagWriter.flush and close call close_chunk.)
+        self.index: dict[int, array[int]] = {}
 
     def write(self, connection_id: int, timestamp: int, data: bytes | memoryview) -> None:
         storage = self.storage
@@ -54,7 +63,11 @@ class McapAppender:
             )
         )
         bio.write(data)
-        chunk.msgs[connection_id].append((timestamp, offset))
+        entries = self.index.get(connection_id)
+        if entries is None:
+            entries = self.index[connection_id] = array("Q")
+        entries.append(timestamp)
+        entries.append(offset)
         if timestamp < chunk.message_start_time:
             chunk.message_start_time = timestamp
         if timestamp > chunk.message_end_time:
@@ -75,34 +88,35 @@ class McapAppender:
 
     def close_chunk(self) -> None:
         """``McapWriter.close_chunk`` with each record packed at once: the chunk, a message index
-        per channel (two uint64 a message, ~0.5 us each through ``int.to_bytes``) and the chunk
-        index kept for the summary. A flush every 0.1 s at 1 kHz indexes ~1000 messages."""
+        per channel (two uint64 a message, ~0.5 us each through ``int.to_bytes``; here packed
+        already) and the chunk index kept for the summary. A flush every 0.1 s at 1 kHz closes
+        a chunk of ~1000 messages."""
         storage = self.storage
         chunk = storage.chunk
         records = chunk.bio.getvalue()
         compressed = storage.compressor(records)
         compression = storage.compression.encode()
         start, end = chunk.message_start_time, chunk.message_end_time
-        body = b"".join(
+        head = b"".join(
             (
                 struct.pack("<QQQII", start, end, len(records), 0, len(compression)),
                 compression,
                 struct.pack("<Q", len(compressed)),
-                compressed,
             )
         )
         bio = storage.bio
         chunk_start = bio.tell()
-        bio.write(RECORD_HEADER.pack(CHUNK_OPCODE, len(body)))
-        bio.write(body)
+        bio.write(RECORD_HEADER.pack(CHUNK_OPCODE, len(head) + len(compressed)))
+        bio.write(head)
+        bio.write(compressed)  # not joined to the head: a copy of the whole chunk saved
         chunk_end = bio.tell()
         offsets = []
-        for channel, entries in chunk.msgs.items():
+        for channel, entries in self.index.items():
             offsets.append((channel, bio.tell()))
-            flat = [value for entry in entries for value in entry]  # (log time, offset) pairs
-            index = struct.pack(f"<HI{len(flat)}Q", channel, 8 * len(flat), *flat)
-            bio.write(RECORD_HEADER.pack(MESSAGE_INDEX_OPCODE, len(index)))
-            bio.write(index)
+            pairs = entries.tobytes()
+            bio.write(RECORD_HEADER.pack(MESSAGE_INDEX_OPCODE, 6 + len(pairs)))
+            bio.write(INDEX_HEADER.pack(channel, len(pairs)))
+            bio.write(pairs)
         summary = BytesIO()
         summary.write(
             struct.pack("<QQQQI", start, end, chunk_start, chunk_end - chunk_start, 10 * len(offsets))
@@ -114,12 +128,13 @@ class McapAppender:
         summary.write(struct.pack("<QQ", len(compressed), len(records)))
         storage.chunks.append(summary)
         storage.chunk = PendingChunk(2**63 - 1, 0, BytesIO(), defaultdict(list))
+        self.index = {}
 
 
 def appender_for(writer: Any) -> McapAppender | None:
     """An appender for ``writer`` (an open ``rosbags.rosbag2.Writer``), or None where it would not
     write what the writer writes: another storage, per-message compression, or internals that
-    differ from the ones this module was written against."""
+    differ from the ones this module was written against, or a big-endian machine."""
     storage = getattr(writer, "storage", None)
     if (
         type(storage) is not McapWriter
@@ -143,5 +158,7 @@ def appender_for(writer: Any) -> McapAppender | None:
         and all(hasattr(chunk, a) for a in ("bio", "msgs", "message_start_time", "message_end_time"))
         and isinstance(getattr(writer, "counts", None), dict)
         and all(hasattr(writer, a) for a in ("min_timestamp", "max_timestamp"))
+        and sys.byteorder == "little"  # the index's uint64 as mcap writes them
+        and array("Q").itemsize == 8
     )
     return McapAppender(writer) if needed else None
