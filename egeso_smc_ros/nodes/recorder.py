@@ -36,6 +36,9 @@ from .qos import RECORDER_LAG
 from .recorded import RecordedPublisher, Tap, local_publishers
 from .runner import run_node
 
+#: [s] between two type checks, each of one recorded topic in turn.
+TYPE_CHECK_PERIOD = 0.1
+
 
 def message_class(msgtype: str) -> Any:
     """The Python class of ``pkg/msg/Name``."""
@@ -70,7 +73,10 @@ class Recorder(Node):
         self.diagnostics = Diagnostics(self, "recorder")
         clock = steady_clock()
         self.create_timer(0.1, self.discover, clock=clock)
-        self.create_timer(1.0, self.check_types, clock=clock)
+        # One topic a call: the graph query of all nine at once took 1-4 ms, on the loop thread
+        # when the recorder shares the loop's process (a missed period in real time).
+        self.create_timer(TYPE_CHECK_PERIOD, self.check_next_type, clock=clock)
+        self._type_checks = 0
         self.create_timer(params.flush_period, self.writer.flush, clock=clock)
         create_report_timer(self, self.publish_diagnostics)
         self.get_logger().info(f"recording {len(self.wanted)} topics into {path}")
@@ -109,30 +115,37 @@ class Recorder(Node):
             self.get_logger().warning(f"no publisher after {self.topic_wait:g} s of: {', '.join(missing)}")
         return True
 
-    def check_types(self) -> None:
-        """A publisher that appears later with another type than the recorded one: said once
-        (its messages cannot be in the bag under the recorded definition)."""
-        for topic in self.subscribed:
-            infos = self.get_publishers_info_by_topic(topic)
-            if topic in self.tapped and topic not in self.conflicts:
-                ours = {p.node_name for p, _ in self.tapped[topic]}
-                others = sorted(
-                    name
-                    for i in infos
-                    if (name := f"{i.node_namespace.rstrip('/')}/{i.node_name}") not in ours
-                    and UNKNOWN_NODE not in i.node_name
+    def check_next_type(self) -> None:
+        """:meth:`check_type` of the next subscribed topic in turn (each of the ten default
+        topics once a second)."""
+        topics = sorted(self.subscribed)
+        if topics:
+            self.check_type(topics[self._type_checks % len(topics)])
+            self._type_checks += 1
+
+    def check_type(self, topic: str) -> None:
+        """A publisher that appears later with another type than the recorded one, or (taken in
+        this process) one outside it: said once (its messages cannot be in the bag as recorded)."""
+        infos = self.get_publishers_info_by_topic(topic)
+        if topic in self.tapped and topic not in self.conflicts:
+            ours = {p.node_name for p, _ in self.tapped[topic]}
+            others = sorted(
+                name
+                for i in infos
+                if (name := f"{i.node_namespace.rstrip('/')}/{i.node_name}") not in ours
+                and UNKNOWN_NODE not in i.node_name
+            )
+            if others:
+                self.conflicts[topic] = (
+                    f"taken from this process: {', '.join(others)} not recorded"
+                    " (intra_process: false records every publisher)"
                 )
-                if others:
-                    self.conflicts[topic] = (
-                        f"taken from this process: {', '.join(others)} not recorded"
-                        " (intra_process: false records every publisher)"
-                    )
-                    self.get_logger().error(f"{topic}: {self.conflicts[topic]}")
-            types = sorted({info.topic_type for info in infos})
-            if len(types) > 1 and topic not in self.conflicts:
-                recorded = self.writer.topic_types[topic]
-                self.conflicts[topic] = f"publishers disagree on the type: {types}; recording {recorded} only"
                 self.get_logger().error(f"{topic}: {self.conflicts[topic]}")
+        types = sorted({info.topic_type for info in infos})
+        if len(types) > 1 and topic not in self.conflicts:
+            recorded = self.writer.topic_types[topic]
+            self.conflicts[topic] = f"publishers disagree on the type: {types}; recording {recorded} only"
+            self.get_logger().error(f"{topic}: {self.conflicts[topic]}")
 
     def subscribe(self, topic: str, infos: list[Any]) -> None:
         types = sorted({info.topic_type for info in infos})
