@@ -39,6 +39,7 @@ import tempfile
 import time
 from collections import Counter
 from pathlib import Path
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
@@ -136,6 +137,10 @@ def run_layout(
     return account(raw), wall
 
 
+#: Of the last ``run_timed``: process -> (long calls (start, seconds, item), tick gaps (start, next)).
+TIMELINES: dict[str, tuple[list[list[Any]], list[list[float]]]] = {}
+
+
 def run_timed(
     layout: str, duration: float, folder: Path, timing: str = "lockstep"
 ) -> tuple[dict[str, dict[str, list[float]]], dict[str, float]]:
@@ -168,7 +173,9 @@ def run_timed(
         if Path(argv[0]).stem == "bringup":
             continue  # the bringup's own monitor
         ros_args = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
-        found[" ".join([Path(argv[0]).stem, *argv[1:ros_args]])] = data["totals"]
+        process = " ".join([Path(argv[0]).stem, *argv[1:ros_args]])
+        found[process] = data["totals"]
+        TIMELINES[process] = (data.get("long_calls", []), data.get("gaps", []))
     return found, loop
 
 
@@ -198,7 +205,7 @@ def print_long_calls(found: dict[str, dict[str, list[float]]], loop: dict[str, f
     """Real time: the items with calls longer than the hooks' threshold (EGESO_COST_LONG), a
     minute, with each one's longest, beside the periods the run missed."""
     minutes = float(loop.get("run_wall_s", "nan")) / 60.0
-    steps, missed = float(loop.get("steps", 0)), float(loop.get("missed_periods", 0))
+    steps, missed = float(loop.get("steps", 0)), float(loop.get("missed", 0))
     share = 100 * missed / max(steps, 1.0)
     print(f"\n  missed periods: {missed:.0f} of {steps:.0f} ({share:.3f} %, {missed / minutes:.1f} a minute)")
     print(f"  long calls (> {float(os.environ.get('EGESO_COST_LONG', '0.0003')) * 1e3:g} ms), a minute:")
@@ -210,6 +217,36 @@ def print_long_calls(found: dict[str, dict[str, list[float]]], loop: dict[str, f
     ]
     for per_minute, longest, item, process in sorted(rows, reverse=True):
         print(f"  {per_minute:9.1f} a minute, longest {longest * 1e3:6.2f} ms  {item} ({process})")
+
+
+def print_gap_causes(timelines: dict[str, tuple[list[list[Any]], list[list[float]]]]) -> None:
+    """Each tick gap (a missed period) against the long callbacks and timers of its process that
+    overlap it: how many gaps each item overlapped, and how many no long call did (time outside
+    our callbacks: the executor, DDS, the machine)."""
+    for process, (long_calls, gaps) in timelines.items():
+        if not gaps:
+            continue
+        overlapped: Counter[str] = Counter()
+        busy = []
+        for start, following in gaps:
+            inside = [
+                (s, d, item)
+                for s, d, item in long_calls
+                if s < following
+                and s + d > start
+                and not item.startswith("timer plant_simulator realtime_tick")
+            ]
+            for item in {item for _, _, item in inside}:
+                overlapped[item] += 1
+            if not inside:
+                overlapped["(no long callback or timer)"] += 1
+            busy.append(
+                sum(min(s + d, following) - max(s, start) for s, d, _ in inside) / (following - start)
+            )
+        print(f"\n  {len(gaps)} tick gaps of 1.9 periods or more ({process.split(' ')[0]}); overlapped by:")
+        for item, n in overlapped.most_common(12):
+            print(f"  {n:6d} gaps ({100 * n / len(gaps):5.1f} %)  {item}")
+        print(f"  the long calls covered {100 * sum(busy) / len(busy):.0f} % of the gaps' time on average")
 
 
 def floor_and_core(duration: float) -> tuple[float, float]:
@@ -301,6 +338,7 @@ def main_timed(args: argparse.Namespace) -> int:
             print_timed(layout, found, loop["wall_a_sample"], floor)
             if args.timing == "realtime":
                 print_long_calls(found, loop)
+                print_gap_causes(TIMELINES)
     return 0
 
 

@@ -5,9 +5,12 @@ Every subscription and timer callback, every ``Publisher.publish`` and the funct
 EGESO_COST_FUNCTIONS (``module:Class.method``, comma-separated) are wrapped to add up their wall
 time and calls, and to keep each item's longest call and its calls longer than
 EGESO_COST_LONG seconds (default 0.3 ms: in real time a call that long on the loop thread is
-most of a 1 kHz period); each process writes its totals to ``<folder>/<pid>.json`` twice a second (the
-runner ends processes with ``os._exit``, so there is no exit hook to rely on). Times are
-inclusive: a callback's time contains what it publishes and the functions it calls.
+most of a 1 kHz period). The callbacks and timers longer than that are also kept with their
+start, and in real time the pairs of plant ticks 1.9 periods or more apart (a missed period),
+to lay the one against the other. Each process writes what it has to ``<folder>/<pid>.json``
+twice a second (the runner ends processes with ``os._exit``, so there is no exit hook to rely
+on). Times are inclusive: a callback's time contains what it publishes and the functions it
+calls.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ from __future__ import annotations
 import os
 
 if os.environ.get("EGESO_COST_ACCOUNT"):
+    import collections
     import importlib
     import json
     import sys
@@ -29,6 +33,24 @@ if os.environ.get("EGESO_COST_ACCOUNT"):
     _LONG = float(os.environ.get("EGESO_COST_LONG", "0.0003"))
     _clock = time.perf_counter
 
+    #: Callbacks and timers longer than _LONG: (start, seconds, item), the latest kept.
+    _LONG_CALLS: collections.deque[tuple[float, float, str]] = collections.deque(maxlen=50_000)
+    #: Real time: (start of a plant tick, start of the next) where the two lie 1.9 periods or more
+    #: apart: a tick that came a period late or more (a missed period).
+    _GAPS: collections.deque[tuple[float, float]] = collections.deque(maxlen=10_000)
+    _last_tick = [0.0]
+    PLANT_TICK = "timer plant_simulator realtime_tick every"
+
+    def _add_outer(item: str, start: float, seconds: float) -> None:
+        """A callback or timer: also its long calls, and the plant's tick gaps."""
+        _add(item, seconds)
+        if seconds > _LONG:
+            _LONG_CALLS.append((start, seconds, item))
+        if item.startswith(PLANT_TICK):
+            if _last_tick[0] and start - _last_tick[0] >= 1.9e-3:
+                _GAPS.append((_last_tick[0], start))
+            _last_tick[0] = start
+
     def _add(item: str, seconds: float) -> None:
         entry = _TOTALS.get(item)
         if entry is None:
@@ -41,13 +63,16 @@ if os.environ.get("EGESO_COST_ACCOUNT"):
             if seconds > _LONG:
                 entry[3] += 1
 
-    def _timed(function, item: str):  # type: ignore[no-untyped-def]
+    def _timed(function, item: str, outer: bool = False):  # type: ignore[no-untyped-def]
         def wrapper(*args, **kwargs):  # type: ignore[no-untyped-def]
             start = _clock()
             try:
                 return function(*args, **kwargs)
             finally:
-                _add(item, _clock() - start)
+                if outer:
+                    _add_outer(item, start, _clock() - start)
+                else:
+                    _add(item, _clock() - start)
 
         return wrapper
 
@@ -57,11 +82,11 @@ if os.environ.get("EGESO_COST_ACCOUNT"):
 
     def create_subscription(self, msg_type, topic, callback, *args, **kwargs):  # type: ignore[no-untyped-def]
         item = f"callback {self.get_name()} <- {topic}"
-        return _subscribe(self, msg_type, topic, _timed(callback, item), *args, **kwargs)
+        return _subscribe(self, msg_type, topic, _timed(callback, item, True), *args, **kwargs)
 
     def create_timer(self, period, callback, *args, **kwargs):  # type: ignore[no-untyped-def]
-        item = f"timer {self.get_name()} every {period:g} s"
-        return _timer(self, period, _timed(callback, item), *args, **kwargs)
+        item = f"timer {self.get_name()} {getattr(callback, '__name__', '?')} every {period:g} s"
+        return _timer(self, period, _timed(callback, item, True), *args, **kwargs)
 
     def publish(self, msg):  # type: ignore[no-untyped-def]
         start = _clock()
@@ -86,7 +111,15 @@ if os.environ.get("EGESO_COST_ACCOUNT"):
             time.sleep(0.5)
             with open(path + ".tmp", "w") as f:
                 # list() of the items is one step under the GIL: safe beside the loop thread.
-                json.dump({"argv": sys.argv, "totals": dict(list(_TOTALS.items()))}, f)
+                json.dump(
+                    {
+                        "argv": sys.argv,
+                        "totals": dict(list(_TOTALS.items())),
+                        "long_calls": list(_LONG_CALLS),
+                        "gaps": list(_GAPS),
+                    },
+                    f,
+                )
             os.replace(path + ".tmp", path)
 
     threading.Thread(target=_dump, name="cost_account_dump", daemon=True).start()
