@@ -204,10 +204,10 @@ class HardwareBridge(LifecycleNode):
         if math.isfinite(theta):
             # The observer sees what the simulator gives it: theta, and the voltage the driver held
             # over the period that ended at this sample.
-            self.pub_measurement.publish(self.msg_measurement.fill(ns, (theta,), effort=(applied,)))
+            self.pub_measurement.publish(self.msg_measurement.encode(ns, (theta,), effort=(applied,)))
         if self.pub_joint_states is not None:  # as every recorded topic: whether anyone listens yet or not
             velocity = self.driver.velocities(msg)
-            self.pub_joint_states.publish(self.msg_joint_states.fill(ns, (theta, alpha), velocity))
+            self.pub_joint_states.publish(self.msg_joint_states.encode(ns, (theta, alpha), velocity))
         if self.handle_events():
             self.publish_diagnostics()
 

@@ -20,6 +20,7 @@ from typing import Any
 
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
+from rclpy.serialization import serialize_message
 
 from .qos import RECORDER_LAG, recorded_qos
 
@@ -42,13 +43,17 @@ class RecordedPublisher:
         _LOCAL.setdefault(self.publisher.topic_name, weakref.WeakSet()).add(self)
 
     def publish(self, msg: Any) -> None:
+        """Publish ``msg`` (serialized bytes, or a message object) over DDS and hand its bytes to
+        the recorders attached in this process."""
         self.publisher.publish(msg)
         self.count += 1
-        if type(msg) is bytes:
-            stamp = time.time_ns()
-            self.history.append((msg, stamp))
-            for tap in self.taps:
-                tap(msg, stamp)
+        # A message object is serialized once more for the taps: the loop nodes publish bytes,
+        # and a publisher of objects must not lose its messages from a local recorder's bag.
+        data = msg if type(msg) is bytes else serialize_message(msg)
+        stamp = time.time_ns()
+        self.history.append((data, stamp))
+        for tap in self.taps:
+            tap(data, stamp)
 
     def attach(self, tap: Tap) -> None:
         """Hand every serialized message to ``tap`` from now on, after the ones kept so far."""
