@@ -4,6 +4,7 @@ refusal an unprivileged user gets), in subprocesses so that this process keeps i
 
 from __future__ import annotations
 
+import gc
 import os
 import shutil
 import subprocess
@@ -11,6 +12,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -59,6 +61,9 @@ def test_combine_takes_the_highest_priority_every_cpu_any_lock_and_the_shortest_
         ]
     )
     assert combined == RealtimeSettings(50, (0, 1), True, 2e-5)
+    assert combined.garbage_collection  # on: not every node asks it off
+    off = RealtimeSettings(garbage_collection=False)
+    assert not RealtimeSettings.combine([off, off]).garbage_collection
     assert RealtimeSettings.combine([RealtimeSettings(), RealtimeSettings(5)]).cpu_wake_latency < 0
     assert RealtimeSettings.combine([]) == RealtimeSettings()
 
@@ -145,3 +150,79 @@ def test_the_executor_timer_thread_gets_the_loop_priority(
         assert all(p == "SCHED_FIFO 50" for ps in fifo.values() for p in ps), policies
     else:
         assert not any(fifo.values()), policies
+
+
+class _Logger:
+    def __init__(self) -> None:
+        self.lines: list[str] = []
+
+    def info(self, line: str) -> None:
+        self.lines.append(line)
+
+    warning = info
+
+
+class _Node:
+    """What the runner's spin asks of a node: its real-time settings and a logger."""
+
+    def __init__(self, settings: RealtimeSettings) -> None:
+        self.realtime = settings
+        self.logger = _Logger()
+
+    def get_logger(self) -> _Logger:
+        return self.logger
+
+
+class _Executor:
+    """Records whether the collector is on while it spins, then completes the stop."""
+
+    def __init__(self) -> None:
+        self.collector_on_while_spinning: list[bool] = []
+
+    def add_node(self, _node: object) -> None:
+        pass
+
+    def spin_until_future_complete(self, future: Any, timeout_sec: float) -> None:
+        self.collector_on_while_spinning.append(gc.isenabled())
+        future.set_result(True)
+
+
+class _Context:
+    def ok(self) -> bool:
+        return True
+
+
+class _Stop:
+    def __init__(self) -> None:
+        from rclpy.task import Future
+
+        self.budget = 0.0
+        self.stopped = Future()
+
+    def request(self) -> None:
+        pass
+
+
+@pytest.mark.parametrize(
+    ("asked", "on_while_spinning"),
+    [([False, False], False), ([False, True], True), ([True], True)],
+)
+def test_the_collector_is_off_while_spinning_only_if_every_node_asks(
+    asked: list[bool], on_while_spinning: bool
+) -> None:
+    """Truth: gc.isenabled() seen from inside the executor's spin, and after it (on again), for a
+    process whose nodes ask garbage_collection off, not all of them, or on."""
+    from egeso_smc_ros.nodes import runner
+
+    nodes = [_Node(RealtimeSettings(garbage_collection=a)) for a in asked]
+    executor = _Executor()
+    assert gc.isenabled()
+    try:
+        runner._spin(executor, _Context(), nodes, _Stop())  # type: ignore[arg-type]
+    finally:
+        gc.unfreeze()  # the spin froze this test process's objects
+        gc.enable()
+    assert executor.collector_on_while_spinning == [on_while_spinning]
+    assert gc.isenabled()
+    said = " ".join(nodes[0].logger.lines)
+    assert ("garbage collector off" in said) == (not on_while_spinning), said

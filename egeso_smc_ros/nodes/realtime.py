@@ -1,14 +1,19 @@
 """Real-time scheduling of the thread that runs the loop, as ros2_control's controller_manager
-offers it: a SCHED_FIFO priority, CPU affinity and locked memory.
+offers it: a SCHED_FIFO priority, CPU affinity and locked memory; and no garbage collector
+pauses.
 
 Each loop node declares ``thread_priority`` (0 = normal scheduling; default 50 in real time, as
 controller_manager, 0 in lockstep, where a loop that never waits must not hold a core),
 ``cpu_affinity`` (CPU indices, empty = any), ``lock_memory`` (mlockall; default on in real
 time) and ``cpu_wake_latency`` (the PM QoS request of :mod:`.scheduling`; default 0 in real time:
 on a machine whose idle CPUs halt, waking one for each delivery cost the 1 kHz loop about as much
-CPU again as its work, bench/bench_ros_loop.py ``--wake-latency``). The process runner applies
-what its nodes ask (the highest priority, the union of the CPUs, memory locked if any asks, the
-shortest wake-up latency) to the thread that spins them, just before it spins. Where the OS
+CPU again as its work, bench/bench_ros_loop.py ``--wake-latency``) and ``garbage_collection``
+(Python's automatic collector while spinning; default off in real time: a started loop makes no
+reference cycles, and the collector's young-generation passes, about nine a second, paused the
+loop thread 0.1-5 ms at random moments). The process runner applies what its nodes ask (the
+highest priority, the union of the CPUs, memory locked if any asks, the shortest wake-up
+latency, the collector off only if every node asks) to the thread that spins them, just before
+it spins. Where the OS
 refuses (no CAP_SYS_NICE or rtprio limit, a memlock limit, no write access to
 /dev/cpu_dma_latency), the node says so in one warning and runs on without it.
 
@@ -72,10 +77,15 @@ class RealtimeParameters:
         high=2000.0,
         unit="s",
     )
+    garbage_collection: bool = parameter(
+        RuntimeDefault("false in realtime, true in lockstep", lambda context: context["timing"] != REALTIME),
+        "Python's automatic garbage collection while the loop spins (off: no collector pauses on "
+        "the loop thread; the loop makes no reference cycles once started)",
+    )
 
 
 def declare_realtime_parameters(node: Node, timing: str) -> RealtimeSettings:
-    """Declare ``thread_priority``, ``cpu_affinity`` and ``lock_memory`` (defaults by timing)."""
+    """Declare the parameters of :class:`RealtimeParameters` (defaults by timing)."""
     values = declare_parameters(node, RealtimeParameters, {"timing": timing})
     available = os.cpu_count() or 1
     if any(not 0 <= c < available for c in values.cpu_affinity):
@@ -83,5 +93,9 @@ def declare_realtime_parameters(node: Node, timing: str) -> RealtimeSettings:
             f"parameter cpu_affinity: {list(values.cpu_affinity)} outside the CPUs 0..{available - 1}"
         )
     return RealtimeSettings(
-        values.thread_priority, values.cpu_affinity, values.lock_memory, values.cpu_wake_latency
+        values.thread_priority,
+        values.cpu_affinity,
+        values.lock_memory,
+        values.cpu_wake_latency,
+        values.garbage_collection,
     )

@@ -255,7 +255,13 @@ def _spin(executor: Executor, context: Any, nodes: list[Node], stop: StopRequest
     for node in nodes:
         if hasattr(node, "request_process_stop"):
             node.request_process_stop = stop.request  # e.g. the simulator, when its run is complete
+    if not settings.garbage_collection:
+        # Its pauses (0.1-5 ms, about nine a second at 1 kHz here) fell at random moments on
+        # the loop thread and overlapped missed periods; a started loop frees what it makes by
+        # reference counting (no cycles: bench/cost_account.py --timed --timing realtime).
+        gc.disable()
     spin_until(executor, context, stop.stopped)
+    gc.enable()
     stop.request()  # the budget runs from here on
     if context.ok() and draining:
         for node in nodes:
@@ -280,7 +286,8 @@ def _schedule(nodes: list[Node]) -> RealtimeSettings:
     locked = ", memory locked" if settings.lock_memory else ""
     latency = cpu_wake_latency_now() if settings.cpu_wake_latency >= 0 else None
     woken = f", CPU wake-up latency {latency} us" if latency is not None else ""
-    logger.info(f"loop thread: {current_scheduling()}{cpus}{locked}{woken}")
+    collector = "" if settings.garbage_collection else ", garbage collector off"
+    logger.info(f"loop thread: {current_scheduling()}{cpus}{locked}{woken}{collector}")
     if settings.priority > 0 and os.sched_getscheduler(0) != os.SCHED_FIFO:  # refused
         return dataclasses.replace(settings, priority=0)
     return settings

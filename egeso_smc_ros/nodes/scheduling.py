@@ -46,17 +46,21 @@ class RealtimeSettings:
     lock_memory: bool = False
     #: CPU wake-up latency [s] to ask of the kernel (PM QoS); negative: ask nothing.
     cpu_wake_latency: float = -1.0
+    #: Python's automatic garbage collection while the process spins.
+    garbage_collection: bool = True
 
     @staticmethod
     def combine(settings: Sequence[RealtimeSettings]) -> RealtimeSettings:
         """For a process of several nodes: the highest priority, every CPU asked for, memory
-        locked if any node asks, the shortest wake-up latency asked."""
+        locked if any node asks, the shortest wake-up latency asked, garbage collection unless
+        every node asks it off."""
         latencies = [s.cpu_wake_latency for s in settings if s.cpu_wake_latency >= 0]
         return RealtimeSettings(
             priority=max((s.priority for s in settings), default=0),
             cpu_affinity=tuple(sorted({cpu for s in settings for cpu in s.cpu_affinity})),
             lock_memory=any(s.lock_memory for s in settings),
             cpu_wake_latency=min(latencies, default=-1.0),
+            garbage_collection=any(s.garbage_collection for s in settings) or not settings,
         )
 
 
