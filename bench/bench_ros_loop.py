@@ -19,6 +19,7 @@ Usage::
     python bench/bench_ros_loop.py [--lockstep-duration S] [--realtime-duration S]
         [--layouts single,composed,separate] [--no-recorder-rows] [--quick]
     python bench/bench_ros_loop.py --wake-latency --quick   # PM QoS request off/on, side by side
+    python bench/bench_ros_loop.py --compare garbage_collection=true,false   # any loop parameter
 
 Run it on an otherwise idle machine: every other process competes for the same two cores.
 Targets (issue 9), for the loop nodes in one process (``single`` or ``composed``): lockstep +
@@ -394,6 +395,30 @@ def wake_latency_rows(args: argparse.Namespace, tmp: Path, core_iae: float) -> i
     return 0
 
 
+def compare_rows(args: argparse.Namespace, tmp: Path, core_iae: float) -> int:
+    """``--compare PARAMETER=A,B``: real time with the recorder, A and B alternated three times,
+    then the missed periods and CPU of each value, run by run."""
+    import yaml
+
+    name, _, values_text = args.compare.partition("=")
+    values = [yaml.safe_load(v) for v in values_text.split(",")]
+    if not name or len(values) != 2:
+        raise SystemExit(f"--compare: expected PARAMETER=A,B, got {args.compare!r}")
+    rows: dict[tuple[str, int], list[dict[str, float]]] = {}
+    for repeat in range(3):
+        for index, value in enumerate(values):
+            print(f"\n{name} = {value!r}, round {repeat + 1}")
+            for layout in [n for n in args.layouts.split(",") if n]:
+                bag = tmp / f"compare_{layout}_{index}_{repeat}"
+                row = realtime_row(args, layout, bag, core_iae, f"{layout} + rec", {name: value})
+                rows.setdefault((layout, index), []).append(row)
+    print(f"\nmissed periods (%), run by run, {name}: {values[0]!r} -> {values[1]!r}")
+    for (layout, index), runs in sorted(rows.items()):
+        cells = ", ".join(f"{r['missed_percent']:.3f}" for r in runs)
+        print(f"  {layout:<10} {values[index]!r:<8} {cells}")
+    return 0
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--scenario", default="slfm")
@@ -420,6 +445,13 @@ def main() -> int:
         "one-command-source check and without, side by side",
     )
     parser.add_argument(
+        "--compare",
+        metavar="PARAMETER=A,B",
+        help="instead of the layout rows: real time with the recorder, each of --layouts (default "
+        "single), every loop node given PARAMETER=A, then B, in three alternating rounds "
+        "(e.g. garbage_collection=true,false)",
+    )
+    parser.add_argument(
         "--wake-latency",
         action="store_true",
         help="instead of the layout rows: each of --layouts (default single,separate) with the CPU "
@@ -434,6 +466,8 @@ def main() -> int:
             if args.stress
             else "single,separate"
             if args.command_source or args.wake_latency
+            else "single"
+            if args.compare
             else ",".join(LAYOUTS)
         )
     layouts = [name for name in args.layouts.split(",") if name]
@@ -467,6 +501,8 @@ def main() -> int:
             return stress_rows(args, Path(tmp), core, core_iae)
         if args.command_source:
             return command_source_rows(args, Path(tmp), floor, core_iae)
+        if args.compare:
+            return compare_rows(args, Path(tmp), core_iae)
         if args.wake_latency:
             return wake_latency_rows(args, Path(tmp), core_iae)
         recorder_options = [False] if args.no_recorder_rows else [False, True]

@@ -175,7 +175,13 @@ def run_timed(
         ros_args = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
         process = " ".join([Path(argv[0]).stem, *argv[1:ros_args]])
         found[process] = data["totals"]
-        TIMELINES[process] = (data.get("long_calls", []), data.get("gaps", []))
+        long_calls, gaps = [], []
+        timeline = path.with_name(f"{path.stem}.timeline.jsonl")
+        for line in timeline.read_text().splitlines() if timeline.is_file() else []:
+            batch = json.loads(line)
+            long_calls += batch["long_calls"]
+            gaps += batch["gaps"]
+        TIMELINES[process] = (long_calls, gaps)
     return found, loop
 
 
@@ -247,6 +253,16 @@ def print_gap_causes(timelines: dict[str, tuple[list[list[Any]], list[list[float
         for item, n in overlapped.most_common(12):
             print(f"  {n:6d} gaps ({100 * n / len(gaps):5.1f} %)  {item}")
         print(f"  the long calls covered {100 * sum(busy) / len(busy):.0f} % of the gaps' time on average")
+
+
+def cpu_times() -> list[int]:
+    """The machine's CPU times from /proc/stat (user, nice, system, idle, iowait, irq, softirq,
+    steal, ...), in clock ticks; zeros where unreadable."""
+    try:
+        with open("/proc/stat") as f:
+            return [int(v) for v in f.readline().split()[1:11]]
+    except (OSError, ValueError):
+        return [0] * 10
 
 
 def floor_and_core(duration: float) -> tuple[float, float]:
@@ -334,11 +350,16 @@ def main_timed(args: argparse.Namespace) -> int:
         print(f"recorded {args.timing} SLFM, proposed, {args.duration:g} s, every callback timed")
         print(f"floor: JointState round trip in one process {floor:.1f} us; the core alone {core:.1f} us")
         for layout in args.layouts.split(","):
+            before = cpu_times()
             found, loop = run_timed(layout, args.duration, Path(tmp), args.timing)
+            after = cpu_times()
             print_timed(layout, found, loop["wall_a_sample"], floor)
             if args.timing == "realtime":
                 print_long_calls(found, loop)
                 print_gap_causes(TIMELINES)
+                spent = [b - a for a, b in zip(before, after, strict=True)]
+                steal = 100 * spent[7] / max(sum(spent), 1)
+                print(f"  the VM's steal during the run: {steal:.2f} % of the CPUs' time")
     return 0
 
 

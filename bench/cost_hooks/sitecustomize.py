@@ -18,7 +18,7 @@ from __future__ import annotations
 import os
 
 if os.environ.get("EGESO_COST_ACCOUNT"):
-    import collections
+    import gc
     import importlib
     import json
     import sys
@@ -34,10 +34,10 @@ if os.environ.get("EGESO_COST_ACCOUNT"):
     _clock = time.perf_counter
 
     #: Callbacks and timers longer than _LONG: (start, seconds, item), the latest kept.
-    _LONG_CALLS: collections.deque[tuple[float, float, str]] = collections.deque(maxlen=50_000)
+    _LONG_CALLS: list[tuple[float, float, str]] = []
     #: Real time: (start of a plant tick, start of the next) where the two lie 1.9 periods or more
     #: apart: a tick that came a period late or more (a missed period).
-    _GAPS: collections.deque[tuple[float, float]] = collections.deque(maxlen=10_000)
+    _GAPS: list[tuple[float, float]] = []
     _last_tick = [0.0]
     PLANT_TICK = "timer plant_simulator realtime_tick every"
 
@@ -106,20 +106,42 @@ if os.environ.get("EGESO_COST_ACCOUNT"):
         setattr(owner, name, _timed(getattr(owner, name), f"function {attribute}"))
 
     def _dump() -> None:
+        """Twice a second: the totals (small) anew, and the long calls and gaps since the last
+        dump appended (dumping all of them each time held the GIL for milliseconds, and the
+        loop thread waited: the hooks' own missed periods)."""
         path = os.path.join(_FOLDER, f"{os.getpid()}.json")
+        timeline = open(os.path.join(_FOLDER, f"{os.getpid()}.timeline.jsonl"), "a")
+        written = [0, 0]
         while True:
             time.sleep(0.5)
             with open(path + ".tmp", "w") as f:
                 # list() of the items is one step under the GIL: safe beside the loop thread.
-                json.dump(
-                    {
-                        "argv": sys.argv,
-                        "totals": dict(list(_TOTALS.items())),
-                        "long_calls": list(_LONG_CALLS),
-                        "gaps": list(_GAPS),
-                    },
-                    f,
-                )
+                json.dump({"argv": sys.argv, "totals": dict(list(_TOTALS.items()))}, f)
             os.replace(path + ".tmp", path)
+            calls, gaps = _LONG_CALLS[written[0] :], _GAPS[written[1] :]
+            written[0] += len(calls)
+            written[1] += len(gaps)
+            if calls or gaps:
+                timeline.write(json.dumps({"long_calls": calls, "gaps": gaps}) + "\n")
+                timeline.flush()
 
+    _gc_start = [0.0]
+
+    def _on_gc(phase: str, info: dict[str, int]) -> None:
+        """Garbage collections: a long one is laid against the gaps like a long callback."""
+        if phase == "start":
+            _gc_start[0] = _clock()
+            return
+        seconds = _clock() - _gc_start[0]
+        item = f"gc generation {info.get('generation')}"
+        _add(item, seconds)
+        # Unreachable objects it freed (cycles: garbage only the collector frees), in the
+        # "seconds" field of an item of its own.
+        collected = _TOTALS.setdefault(f"{item}: objects freed", [0, 0, 0, 0])
+        collected[0] += info.get("collected", 0)
+        collected[1] += 1
+        if seconds > _LONG:
+            _LONG_CALLS.append((_gc_start[0], seconds, item))
+
+    gc.callbacks.append(_on_gc)
     threading.Thread(target=_dump, name="cost_account_dump", daemon=True).start()
