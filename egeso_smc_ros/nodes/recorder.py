@@ -38,6 +38,8 @@ from .runner import run_node
 
 #: [s] between two type checks, each of one recorded topic in turn.
 TYPE_CHECK_PERIOD = 0.1
+#: [s] after which a topic's publishers are queried whole again though their count is the same.
+TYPE_RECHECK_PERIOD = 10.0
 
 
 def message_class(msgtype: str) -> Any:
@@ -73,10 +75,11 @@ class Recorder(Node):
         self.diagnostics = Diagnostics(self, "recorder")
         clock = steady_clock()
         self.create_timer(0.1, self.discover, clock=clock)
-        # One topic a call: the graph query of all nine at once took 1-4 ms, on the loop thread
+        # One topic a call: the graph queries of all ten at once took 1-4 ms, on the loop thread
         # when the recorder shares the loop's process (a missed period in real time).
         self.create_timer(TYPE_CHECK_PERIOD, self.check_next_type, clock=clock)
         self._type_checks = 0
+        self._type_checked: dict[str, tuple[int, float]] = {}  # topic -> (publishers, when)
         self.create_timer(params.flush_period, self.writer.flush, clock=clock)
         create_report_timer(self, self.publish_diagnostics)
         self.get_logger().info(f"recording {len(self.wanted)} topics into {path}")
@@ -116,12 +119,19 @@ class Recorder(Node):
         return True
 
     def check_next_type(self) -> None:
-        """:meth:`check_type` of the next subscribed topic in turn (each of the ten default
-        topics once a second)."""
+        """The next subscribed topic in turn (each of the ten default topics once a second):
+        :meth:`check_type` if its count of publishers changed, or every ``TYPE_RECHECK_PERIOD``
+        s. Counting is a few us; the full query took 0.3-1 ms on the loop's thread."""
         topics = sorted(self.subscribed)
-        if topics:
-            self.check_type(topics[self._type_checks % len(topics)])
-            self._type_checks += 1
+        if not topics:
+            return
+        topic = topics[self._type_checks % len(topics)]
+        self._type_checks += 1
+        count, now = self.count_publishers(topic), time.monotonic()
+        last = self._type_checked.get(topic)
+        if last is None or last[0] != count or now - last[1] >= TYPE_RECHECK_PERIOD:
+            self._type_checked[topic] = (count, now)
+            self.check_type(topic)
 
     def check_type(self, topic: str) -> None:
         """A publisher that appears later with another type than the recorded one, or (taken in
