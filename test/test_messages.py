@@ -218,3 +218,42 @@ def test_histogram_of_nothing_is_nan_and_of_a_spread_matches_numpy() -> None:
         hist.add(float(v))
     for q in (50, 99):
         assert hist.percentile(q) == pytest.approx(np.percentile(x, q), rel=0.02)
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    st.integers(0, 2**62),
+    st.text(max_size=9),
+    st.sampled_from([0, 1, 2, 3]),
+    st.text(max_size=7),
+    st.dictionaries(
+        st.text(max_size=6),
+        st.one_of(
+            st.floats(allow_nan=True), st.integers(-(10**6), 10**6), st.text(max_size=5), st.booleans()
+        ),
+        max_size=6,
+    ),
+    st.text(max_size=3),
+)
+def test_diagnostic_array_bytes_equal_rclpys_serialization_of_the_messages(
+    ns: int, name: str, level: int, message: str, values: dict[str, object], hardware_id: str
+) -> None:
+    """Strings of every length (each alignment), unicode, no values and several: the bytes are
+    what rclpy serializes for the same messages built field by field."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from egeso_smc_ros.nodes.diagnostics import _fmt, encode_diagnostic_array
+
+    status = DiagnosticStatus(level=bytes([level]), name=name, message=message, hardware_id=hardware_id)
+    status.values = [KeyValue(key=k, value=_fmt(v)) for k, v in values.items()]
+    array = DiagnosticArray(status=[status])
+    array.header.stamp.sec, array.header.stamp.nanosec = divmod(ns % 2**31 * 10**9 + ns % 10**9, 10**9)
+    stamp_ns = array.header.stamp.sec * 10**9 + array.header.stamp.nanosec
+    got = encode_diagnostic_array(stamp_ns, name, level, message, values, hardware_id)
+    # rclpy leaves its padding bytes as they were in memory: the layout is compared through
+    # the length and rclpy's own reading of the bytes.
+    theirs = serialize_message(array)
+    assert len(got) == len(theirs)
+    # What a subscriber reads (a string ends at its first NUL, as in C).
+    assert deserialize_message(got, DiagnosticArray) == deserialize_message(theirs, DiagnosticArray)

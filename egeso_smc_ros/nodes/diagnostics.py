@@ -4,15 +4,15 @@ from __future__ import annotations
 
 import itertools
 import math
+import struct
 import time
 from collections.abc import Callable
 from typing import Any
 
-from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 
-from .messages import ns_stamp, steady_clock
+from .messages import CDR_LE, steady_clock
 from .parameters import LOCKSTEP
 from .qos import DIAGNOSTICS_QOS
 
@@ -140,16 +140,44 @@ class SampleStats:
         }
 
 
-def diagnostic_array(
-    stamp: Time, name: str, level: int, message: str, values: dict[str, Any], hardware_id: str = ""
-) -> DiagnosticArray:
-    """One DiagnosticStatus in a DiagnosticArray."""
-    status = DiagnosticStatus(level=bytes([level]), name=name, message=message, hardware_id=hardware_id)
-    status.values = [KeyValue(key=k, value=_fmt(v)) for k, v in values.items()]
-    array = DiagnosticArray()
-    array.header.stamp = stamp
-    array.status = [status]
-    return array
+_UINT32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iI")  # builtin_interfaces/Time: sec, nanosec
+
+
+def encode_diagnostic_array(
+    ns: int, name: str, level: int, message: str, values: dict[str, Any], hardware_id: str = ""
+) -> bytes:
+    """A DiagnosticArray of one DiagnosticStatus (``values`` as its KeyValues) stamped ``ns``,
+    serialized (CDR, little endian) without building its messages: the objects and their
+    serialization cost ~100 us a report here, on the loop's thread."""
+    out = bytearray(CDR_LE)
+    out += _STAMP.pack(*divmod(ns, 1_000_000_000))
+    _cdr_string(out, "")  # header.frame_id
+    _cdr_align(out)
+    out += _UINT32.pack(1)  # one status
+    out.append(level)
+    for text in (name, message, hardware_id):
+        _cdr_string(out, text)
+    _cdr_align(out)
+    out += _UINT32.pack(len(values))
+    for key, value in values.items():
+        _cdr_string(out, key)
+        _cdr_string(out, _fmt(value))
+    return bytes(out)
+
+
+def _cdr_align(out: bytearray) -> None:
+    """Pad to 4 bytes, counted from after the encapsulation header."""
+    out += b"\x00" * (-(len(out) - len(CDR_LE)) % 4)
+
+
+def _cdr_string(out: bytearray, text: str) -> None:
+    """A ROS string: up to its first NUL, as rclpy serializes it (a C string)."""
+    data = text.encode().split(b"\x00", 1)[0]
+    _cdr_align(out)
+    out += _UINT32.pack(len(data) + 1)
+    out += data
+    out.append(0)
 
 
 def _fmt(value: Any) -> str:
@@ -177,8 +205,7 @@ class Diagnostics:
         self.publisher = node.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
 
     def publish(self, level: int, message: str, values: dict[str, Any], sample_ns: int | None = None) -> None:
-        if self.timing == LOCKSTEP:
-            stamp = ns_stamp(sample_ns or 0)
-        else:
-            stamp = self.node.get_clock().now().to_msg()
-        self.publisher.publish(diagnostic_array(stamp, self.name, level, message, values, self.hardware_id))
+        ns = (sample_ns or 0) if self.timing == LOCKSTEP else self.node.get_clock().now().nanoseconds
+        self.publisher.publish(
+            encode_diagnostic_array(ns, self.name, level, message, values, self.hardware_id)
+        )
