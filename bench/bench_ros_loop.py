@@ -38,7 +38,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -61,11 +61,11 @@ def _median_round_trip(
     pong_topic: str,
     qos: Any,
     raw: bool,
-    matched: Callable[[], bool],
     round_trips: int,
 ) -> float:
     """Median round trip [s]: ``payload`` out on ``publisher``, the answer back on
-    ``pong_topic``, the next sent from the answer's callback; the first 100 left out (warm-up)."""
+    ``pong_topic``, the next sent from the answer's callback, once both ends are matched; the
+    first 100 left out (warm-up)."""
     times: list[float] = []
     sent = [0.0]
 
@@ -78,10 +78,12 @@ def _median_round_trip(
         if len(times) < round_trips:
             send()
 
-    node.create_subscription(publisher.msg_type, pong_topic, on_pong, qos, raw=raw)
+    subscription = node.create_subscription(publisher.msg_type, pong_topic, on_pong, qos, raw=raw)
     executor.add_node(node)
     end = time.monotonic() + 30.0
-    while not matched() and time.monotonic() < end:
+    while time.monotonic() < end and not (
+        publisher.get_subscription_count() > 0 and subscription.get_publisher_count() > 0
+    ):
         executor.spin_once(timeout_sec=0.01)
     send()
     end = time.monotonic() + 60.0
@@ -114,13 +116,7 @@ def ping_pong(executor_kind: str, raw: bool, round_trips: int = 3000) -> float:
         payload = serialize_message(msg) if raw else msg
         pong.create_subscription(JointState, "bench_ping", pub_pong.publish, qos, raw=raw)
         executor.add_node(pong)
-
-        def matched() -> bool:
-            return pub_ping.get_subscription_count() > 0 and pub_pong.get_subscription_count() > 0
-
-        return _median_round_trip(
-            executor, ping, pub_ping, payload, "bench_pong", qos, raw, matched, round_trips
-        )
+        return _median_round_trip(executor, ping, pub_ping, payload, "bench_pong", qos, raw, round_trips)
     finally:
         executor.shutdown()
         ping.destroy_node()
@@ -168,13 +164,7 @@ def cross_process_ping_pong(round_trips: int = 3000) -> float:
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         publisher = node.create_publisher(JointState, "bench_xping", qos)
         payload = serialize_message(JointState(name=["servo"], position=[0.5]))
-
-        def matched() -> bool:
-            return publisher.get_subscription_count() > 0 and node.count_publishers("bench_xpong") > 0
-
-        return _median_round_trip(
-            executor, node, publisher, payload, "bench_xpong", qos, True, matched, round_trips
-        )
+        return _median_round_trip(executor, node, publisher, payload, "bench_xpong", qos, True, round_trips)
     finally:
         child.kill()
         child.wait()

@@ -12,7 +12,7 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 
-from .messages import CDR_LE, steady_clock
+from .messages import CDR_LE, cdr_pad, steady_clock
 from .parameters import LOCKSTEP
 from .qos import DIAGNOSTICS_QOS
 
@@ -168,7 +168,7 @@ def encode_diagnostic_array(
 
 def _cdr_align(out: bytearray) -> None:
     """Pad to 4 bytes, counted from after the encapsulation header."""
-    out += b"\x00" * (-(len(out) - len(CDR_LE)) % 4)
+    out += bytes(cdr_pad(len(out) - len(CDR_LE), 4))
 
 
 def _cdr_string(out: bytearray, text: str) -> None:

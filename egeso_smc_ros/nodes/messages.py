@@ -70,7 +70,9 @@ class JointSample(NamedTuple):
     effort: Sequence[float]
 
 
-def _pad(offset: int, alignment: int) -> int:
+def cdr_pad(offset: int, alignment: int) -> int:
+    """Padding bytes before a value of ``alignment`` at ``offset`` (counted, as CDR aligns, from
+    the end of the 4-byte encapsulation header)."""
     return -offset % alignment
 
 
@@ -86,10 +88,10 @@ class JointStateMessage:
         self._stamp = self.msg.header.stamp
         # Offsets count from the end of the 4-byte encapsulation header, as CDR aligns them.
         body = bytearray(b"\x01\x00\x00\x00\x00")  # frame_id: "" (length 1, the NUL)
-        body += bytes(_pad(8 + len(body), 4)) + struct.pack("<I", len(self.names))
+        body += bytes(cdr_pad(8 + len(body), 4)) + struct.pack("<I", len(self.names))
         for name in self.names:
             raw = name.encode() + b"\x00"
-            body += bytes(_pad(8 + len(body), 4)) + struct.pack("<I", len(raw)) + raw
+            body += bytes(cdr_pad(8 + len(body), 4)) + struct.pack("<I", len(raw)) + raw
         self._names_blob = bytes(body)
         self._tail_start = 8 + len(body)
         self._tails: dict[tuple[int, int, int], struct.Struct] = {}

@@ -258,7 +258,7 @@ def _spin(executor: Executor, context: Any, nodes: list[Node], stop: StopRequest
     if not settings.garbage_collection:
         # Its pauses (0.1-5 ms, about nine a second at 1 kHz here) fell at random moments on
         # the loop thread and overlapped missed periods; a started loop frees what it makes by
-        # reference counting (no cycles: bench/cost_account.py --timed --timing realtime).
+        # reference counting (no cycles: test/test_reference_cycles.py).
         gc.disable()
     spin_until(executor, context, stop.stopped)
     gc.enable()
