@@ -187,6 +187,7 @@ def row(args: argparse.Namespace, layout: str, looked: bool, tmp: Path) -> dict[
             bag=None if args.no_recorder else tmp / f"bag_{layout}_{int(looked)}",
             layout=layout,
             watch_samples=False,
+            loop_overrides=dict(args.set),
         )
     finally:
         if looker is not None:
@@ -289,6 +290,16 @@ def bridge_row(args: argparse.Namespace, looked: bool, tmp: Path) -> dict[str, f
     return figures
 
 
+def _assignment(text: str) -> tuple[str, object]:
+    """``name=value`` with the value read as YAML (``40`` an int, ``true`` a bool)."""
+    import yaml
+
+    name, sep, value = text.partition("=")
+    if not sep or not name:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected PARAMETER=VALUE")
+    return name, yaml.safe_load(value)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--realtime-duration", type=float, default=30.0)
@@ -299,6 +310,14 @@ def main() -> int:
     parser.add_argument("--no-recorder", action="store_true", help="the loop rows without the recorder")
     parser.add_argument(
         "--looks", default=",".join(LOOKS), help=f"what looks at the loop, of {','.join(LOOKS)}"
+    )
+    parser.add_argument(
+        "--set",
+        metavar="PARAMETER=VALUE",
+        action="append",
+        type=_assignment,
+        default=[],
+        help="a parameter of every loop node in both rows (e.g. middleware_priority=40); repeatable",
     )
     parser.add_argument("--look", metavar="NAMESPACE", help=argparse.SUPPRESS)
     parser.add_argument("--tmp", type=Path, help=argparse.SUPPRESS)

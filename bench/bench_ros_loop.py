@@ -176,6 +176,53 @@ def cross_process_ping_pong(round_trips: int = 3000) -> float:
         rclpy.try_shutdown(context=context)
 
 
+def cross_process_publish(publishes: int = 3000) -> float:
+    """Median time [s] the publishing thread spends in one reliable publication of a serialized
+    JointState that a subscription in another process takes: what each recorded message costs the
+    loop's thread when the recorder is in a process of its own (``composed`` + recorder)."""
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    child = subprocess.Popen([sys.executable, "-c", PONG, "90"])
+    context = rclpy.Context()
+    rclpy.init(context=context, args=[])
+    node = Node("bench_xpublish", context=context, start_parameter_services=False)
+    executor = EventsExecutor(context=context)
+    executor.add_node(node)
+    try:
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        publisher = node.create_publisher(JointState, "bench_xping", qos)
+        payload = serialize_message(JointState(name=["servo"], position=[0.5]))
+        end = time.monotonic() + 30.0
+        while publisher.get_subscription_count() == 0 and time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.01)
+        times = []
+        for _ in range(publishes):
+            start = time.perf_counter()
+            publisher.publish(payload)
+            times.append(time.perf_counter() - start)
+            executor.spin_once(timeout_sec=0)  # the acknowledgements, as the loop's executor takes them
+        return statistics.median(times[100:])
+    finally:
+        child.kill()
+        child.wait()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def recorded_per_sample(bag: Path, steps: float) -> float:
+    """Messages a sample the recorder took on the loop's topics (not /diagnostics)."""
+    from egeso_smc_ros.runs.bag import read_bag
+
+    topics = read_bag(bag).topics
+    return sum(len(messages) for topic, messages in topics.items() if topic != "/diagnostics") / steps
+
+
 #: A process of its own that spins an empty 1 kHz timer on the EventsExecutor and prints the
 #: share of a core it used: the least a 1 kHz rclpy process costs here, whatever its loop does.
 TIMER_FLOOR = """
@@ -242,6 +289,7 @@ def lockstep_row(
     )
     per_sample = run.loop["run_wall_s"] / run.loop["steps"]
     row = {"per_sample_s": per_sample, "rate": 1.0 / per_sample, "ratio": per_sample / floor}
+    row["steps"] = run.loop["steps"]
     label = label or f"{layout}{' + recorder' if bag else ''}"
     print(
         f"  {label:<22} {run.loop['steps']:>6.0f} steps in {run.loop['run_wall_s']:6.2f} s: "
@@ -521,6 +569,11 @@ def main() -> int:
         for label, value in floors.items():
             print(f"  {label:<45} {value * 1e6:7.1f} us = {value / floor:4.2f} x floor")
         print(f"  core sampled-data loop alone (no ROS): {core_per_sample * 1e6:.1f} us a sample")
+        publish_out = cross_process_publish()
+        print(
+            f"  one reliable publication taken in another process (the publisher's time): "
+            f"{publish_out * 1e6:.1f} us"
+        )
         timer_cpu = timer_floor_cpu()
         print(f"  an empty 1 kHz timer on the EventsExecutor, a process alone: {timer_cpu:.1f} % of a core")
 
@@ -542,6 +595,11 @@ def main() -> int:
             if layout != "separate" and True in recorder_options:  # intra-process delivery off
                 bag = Path(tmp) / f"lockstep_{layout}_intra_off"
                 lock[layout, INTRA_OFF] = lockstep_row(args, layout, bag, floor, OFF_LABEL % layout, OFF)
+        composed_recorded = (
+            recorded_per_sample(Path(tmp) / "lockstep_composed", lock["composed", True]["steps"])
+            if ("composed", True) in lock
+            else float("nan")
+        )
         print(f"\nreal time at 1 kHz, {args.realtime_duration:g} s")
         rt: dict[tuple[str, bool], dict[str, float]] = {}
         for layout in layouts:
@@ -561,6 +619,15 @@ def main() -> int:
                 f"  lockstep {layout} + recorder <= {bound:g} x floor: {ratio:.1f} x "
                 f"({_verdict(ratio <= bound)}; intra-process delivery off: {off:.1f} x)"
             )
+    if ("composed", True) in lock and ("composed", False) in lock:
+        # The recorder in its own process takes every loop topic: each message is a reliable
+        # publication to another process on the loop's thread, on top of the loop without it.
+        per = composed_recorded
+        least = lock["composed", False]["per_sample_s"] + per * publish_out
+        print(
+            f"    composed + recorder can cost no less than composed alone + {per:.1f} recorded messages"
+            f" a sample x {publish_out * 1e6:.1f} us = {least / floor:.1f} x floor"
+        )
     if ("separate", True) in lock:
         ratio = lock["separate", True]["ratio"]
         print(f"  lockstep separate + recorder <= 12 x floor: {ratio:.1f} x ({_verdict(ratio <= 12.0)})")

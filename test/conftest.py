@@ -18,6 +18,22 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
     _HELD.close()
 
 
+#: Modules that share a session-scoped run (``realtime_recorded_run``): one worker takes them all,
+#: so that the run is made once.
+SHARED_RUN_MODULES = frozenset({"test_ros_bag", "test_ros_loop"})
+
+
+@pytest.hookimpl(tryfirst=True)  # before xdist reads the marks (``--dist loadgroup``)
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """With ``pytest -n`` (pytest-xdist), a module's tests stay on one worker: its module-scoped
+    fixtures (a DDS domain, a shared ROS run) are then made once, as in a serial run."""
+    for item in items:
+        if item.get_closest_marker("xdist_group") is None:
+            module = item.module.__name__.rsplit(".", 1)[-1] if item.module else item.nodeid
+            group = "shared_realtime_run" if module in SHARED_RUN_MODULES else module
+            item.add_marker(pytest.mark.xdist_group(group))
+
+
 @contextlib.contextmanager
 def _own_domain() -> Iterator[int]:
     """A ROS_DOMAIN_ID no other test run holds (domain_coordinator), localhost discovery only, in

@@ -32,7 +32,7 @@ import numpy as np
 import pytest
 from lifecycle_manager import INVALID, run_cycles
 from ros2_cli import Ros2Cli, Ros2Processes, while_spinning
-from ros_harness import Probe, probe_node
+from ros_harness import ROOT, Probe, probe_node
 from test_ros_loop import TOL, core_sampled
 
 from egeso_smc_ros.core.scenario import load_scenario
@@ -91,6 +91,17 @@ def last_status(contents: BagContents, role: str) -> dict[str, str]:
     return values
 
 
+def patient_watchdog(folder: Path, command_timeout: float = 0.5) -> Path:
+    """config/ros/slfm.yaml with the simulator's ``command_timeout`` at ``command_timeout`` s."""
+    import yaml
+
+    params = yaml.safe_load((ROOT / "config/ros/slfm.yaml").read_text())
+    params["/**/plant_simulator"]["ros__parameters"]["command_timeout"] = command_timeout
+    path = folder / "slfm_patient_watchdog.yaml"
+    path.write_text(yaml.safe_dump(params))
+    return path
+
+
 def samples_of(scenario: str, duration: float) -> int:
     return round(duration / load_scenario(scenario).step) + 1
 
@@ -105,6 +116,13 @@ def test_ros2_launch_ends_by_itself_with_a_complete_bag_and_no_fault(
 ) -> None:
     bag = tmp_path / "bag"
     args = [f"timing:={timing}", f"composed:={composed}", f"duration:={DURATION}", f"bag:={bag}"]
+    if timing == "realtime" and composed == "false":
+        # A process a node: commands cross processes on DDS's receive threads, which run at
+        # normal priority, so a busy neighbour (a test beside this one) can hold one past the
+        # shipped 50 ms watchdog (seen once: a timeout 0.06 s into the run). What this test is
+        # about is the launch ending with a complete, clean bag: here the watchdog is there for a
+        # dead peer, not for the neighbours (bench/bench_introspection.py measures those).
+        args.append(f"params_file:={patient_watchdog(tmp_path)}")
     log = launch(cli, tmp_path, "launch", *args)
     contents = read_bag(bag)
     n = samples_of("slfm", DURATION)

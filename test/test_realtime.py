@@ -72,12 +72,31 @@ def test_combine_takes_the_highest_priority_every_cpu_any_lock_and_the_shortest_
 def test_priority_affinity_and_lock_are_applied_where_permitted() -> None:
     """Truth for the wake-up latency: the kernel's own PM QoS value, 0 while the probe holds its
     request and back to what it was once the probe has ended (the request dies with it)."""
-    before = cpu_wake_latency_now()
-    if before is None or before == 0:
-        pytest.skip(f"{CPU_DMA_LATENCY} unreadable or already held at 0 by another process ({before})")
+    # Another real-time run (a test beside this one, on another pytest worker) may hold its own
+    # request at 0 for a while: wait until nobody does, and afterwards until its value is back.
+    before = _wake_latency_when(lambda now: now != 0)
+    if before is None:
+        pytest.skip(f"{CPU_DMA_LATENCY} unreadable")
+    if before == 0:
+        pytest.skip(f"{CPU_DMA_LATENCY} held at 0 by another process for {HELD_ELSEWHERE_WAIT:g} s")
     lines = run_probe([])
     assert lines == ["NOW SCHED_FIFO 40 [0]", "LATENCY 0"], lines
-    assert cpu_wake_latency_now() == before
+    assert _wake_latency_when(lambda now: now == before) == before
+
+
+#: [s] the longest wait for other processes' wake-up latency requests to end.
+HELD_ELSEWHERE_WAIT = 180.0
+
+
+def _wake_latency_when(wanted: Any) -> int | None:
+    """The kernel's PM QoS CPU wake-up latency [us] once ``wanted(value)`` holds (polled every
+    10 ms for at most ``HELD_ELSEWHERE_WAIT`` s; the last value read if it never does)."""
+    end = time.monotonic() + HELD_ELSEWHERE_WAIT
+    now = cpu_wake_latency_now()
+    while now is not None and not wanted(now) and time.monotonic() < end:
+        time.sleep(0.01)
+        now = cpu_wake_latency_now()
+    return now
 
 
 @pytest.mark.skipif(
