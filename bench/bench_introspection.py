@@ -31,6 +31,7 @@ Run it on an otherwise idle machine.
 from __future__ import annotations
 
 import argparse
+import itertools
 import math
 import os
 import shutil
@@ -85,7 +86,7 @@ NO_DAEMON = ("--no-daemon", "--spin-time", "5")
 LOOKS = ("joiners", "recorder", "echo", "hz", "info", "dump")
 
 
-def look(namespace: str, tmp: Path, looks: tuple[str, ...] = LOOKS) -> int:
+def look(namespace: str, tmp: Path, looks: tuple[str, ...] = LOOKS, timeline: bool = False) -> int:
     """The looking process: late joiners, a late recorder, the ros2 command line."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -104,7 +105,14 @@ def look(namespace: str, tmp: Path, looks: tuple[str, ...] = LOOKS) -> int:
         depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
     )
     got: dict[str, int] = {}
+    began = time.time()
+
+    def said(what: str) -> None:
+        if timeline:
+            print(f"look: {time.time() - began:6.2f} s {what}", flush=True)
+
     for topic in LOOP_TOPICS if "joiners" in looks else ():
+        said(f"joiner on {topic}")
         got[topic] = 0
         sub = node.create_subscription(
             JointState,
@@ -140,6 +148,7 @@ def look(namespace: str, tmp: Path, looks: tuple[str, ...] = LOOKS) -> int:
     while recorder and time.monotonic() < end:
         executor.spin_once(timeout_sec=0.05)
     if recorder:
+        said("late recorder stopped")
         recorder.send_signal(signal.SIGINT)
     ros2 = ros2_command()
     if ros2:
@@ -155,6 +164,7 @@ def look(namespace: str, tmp: Path, looks: tuple[str, ...] = LOOKS) -> int:
         for args in commands:
             if args[1] not in looks:
                 continue
+            said(f"ros2 {' '.join(a for a in args if a not in NO_DAEMON)}")
             proc = subprocess.Popen([*ros2, *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
             end = time.monotonic() + (3.0 if args[1] == "hz" else 15.0)
             while proc.poll() is None and time.monotonic() < end:
@@ -164,11 +174,27 @@ def look(namespace: str, tmp: Path, looks: tuple[str, ...] = LOOKS) -> int:
                 proc.wait(timeout=10)
     if recorder:
         recorder.wait(timeout=10)
+        said(f"late recorder ended ({recorder.returncode})")
     cli = "yes" if ros2 else "no"
     print(f"look: messages taken by the late joiners at their join {got}; ros2 command line: {cli}")
     node.destroy_node()
     rclpy.try_shutdown()
     return 0
+
+
+def missed_each_second(bag: Path) -> list[int]:
+    """The simulator's missed periods in each second of the run, from its /diagnostics."""
+    from egeso_smc_ros.runs.bag import read_bag
+
+    counts = [
+        int(values["missed_periods"])
+        for m in read_bag(bag).messages("/diagnostics")
+        for status in m.msg.status
+        if status.name.endswith("plant_simulator")
+        for values in [{kv.key: kv.value for kv in status.values}]
+        if "missed_periods" in values
+    ]
+    return [b - a for a, b in itertools.pairwise(counts)]
 
 
 def row(args: argparse.Namespace, layout: str, looked: bool, tmp: Path) -> dict[str, float]:
@@ -177,6 +203,7 @@ def row(args: argparse.Namespace, layout: str, looked: bool, tmp: Path) -> dict[
     if looked:
         looker = subprocess.Popen(
             [sys.executable, __file__, "--look", "", "--tmp", str(tmp), "--looks", args.looks]
+            + ["--timeline"] * args.timeline
         )
     try:
         run = run_closed_loop(
@@ -193,6 +220,8 @@ def row(args: argparse.Namespace, layout: str, looked: bool, tmp: Path) -> dict[
         if looker is not None:
             looker.wait(timeout=120)
     loop = run.loop
+    if args.timeline and not args.no_recorder:
+        print(f"  missed periods a second: {missed_each_second(tmp / f'bag_{layout}_{int(looked)}')}")
     steps = max(loop["steps"], 1.0)
     figures = {
         "missed": loop["missed"],
@@ -224,7 +253,7 @@ def bridge_row(args: argparse.Namespace, looked: bool, tmp: Path) -> dict[str, f
     params = tmp / "bridge.yaml"
     bridge = {"timing": "realtime", "applied_voltage": "driver_effort"}
     sections = {
-        "/**": {"timing": "realtime"},
+        "/**": {"timing": "realtime", **dict(args.set)},
         "/**/fake_driver": {"timing": "realtime"},
         "/**/hardware_bridge": bridge,
         "/**/recorder": {"output": str(bag)},
@@ -319,11 +348,14 @@ def main() -> int:
         default=[],
         help="a parameter of every loop node in both rows (e.g. middleware_priority=40); repeatable",
     )
+    parser.add_argument(
+        "--timeline", action="store_true", help="when each look came, and the missed periods a second"
+    )
     parser.add_argument("--look", metavar="NAMESPACE", help=argparse.SUPPRESS)
     parser.add_argument("--tmp", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.look is not None:
-        return look(args.look, args.tmp, tuple(args.looks.split(",")))
+        return look(args.look, args.tmp, tuple(args.looks.split(",")), args.timeline)
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     from bench_ros_loop import ping_pong  # the floor, measured the same way as the loop bench
 
