@@ -380,6 +380,7 @@ class Rig:
         self.forwarded: list[tuple[float, float]] = []  # (monotonic, value) as the driver gets it
         self.applied: list[float] = []  # the voltage the driver reports on its JointState
         self.driver_state_walls: list[float] = []  # monotonic receipt of each driver JointState
+        self.driver_state_stamps: list[int] = []  # [ns] their stamps: the driver's clock at publication
         self.pub_command = node.create_publisher(JointState, "command", loop_qos(True, depth=100))
         self.pub_driver_state = node.create_publisher(JointState, "driver/joint_states", loop_qos(True, 100))
         self.pub_estop = node.create_publisher(Bool, "estop", ESTOP_QOS)
@@ -403,6 +404,7 @@ class Rig:
     def on_driver_state(self, msg: JointState) -> None:
         self.applied.append(msg.effort[0])
         self.driver_state_walls.append(time.monotonic())
+        self.driver_state_stamps.append(stamp_ns(msg.header.stamp))
 
     def send(self) -> None:
         if self.command is None:
@@ -588,6 +590,7 @@ def test_measurement_faults_latch_and_reset_only_when_clear(rig: Rig, fault: str
     lines = rig.log_count(cause)
     injected = time.monotonic()
     rig.set_fault(fault)
+    applied = time.monotonic()  # the driver has the fault (its parameter service answered)
     rig.wait_forwarded(injected, dead, f"0 V after {fault}")
     rig.status(injected, lambda s: s.level == 2 and cause in s.message, f"ERROR {cause}")
     if fault != "spike":  # a spike is over at the next sample; the others persist
@@ -596,14 +599,22 @@ def test_measurement_faults_latch_and_reset_only_when_clear(rig: Rig, fault: str
     if fault == "freeze":
         zero_at = rig.first_forwarded(injected, dead)
         assert zero_at is not None
-        last_state = max(w for w in rig.driver_state_walls if w <= zero_at[0])
-        print(f"\nmeasurement watchdog: 0 V {check_watchdog_bound(last_state, zero_at[0], STATE_VIEW_LAG)}")
+        # The last state's own stamp (the system clock when the driver sent it, on the probe's
+        # monotonic clock): the bridge cannot have had it earlier, however late the probe's busy
+        # spin took it (seen with a CPU burner beside the suite: 22 ms after the probe's receipt).
+        to_monotonic = time.monotonic() - time.time()
+        last_state = max(rig.driver_state_stamps) * 1e-9 + to_monotonic
+        print(f"\nmeasurement watchdog: 0 V {check_watchdog_bound(last_state, zero_at[0])}")
     rig.set_fault("none")
     cleared = time.monotonic()
     rig.probe.spin_for(0.3)  # a window for what must not happen: voltage while latched
     rig.fresh_states()  # and the bridge has the clean measurements
-    # The cause is gone, the fault stays latched: 0 V until the reset.
-    assert all(u == 0.0 for u in rig.forwarded_since(injected + 0.1)), "voltage before the reset"
+    # The cause is gone, the fault stays latched: 0 V until the reset. Judged by order, not by
+    # the probe's receipt times: the driver topic has one writer and arrives in order, so all
+    # that came after the first 0 V since the fault was sent after it (a busy probe can take a
+    # voltage sent before the fault well after it was sent: seen with a CPU burner beside it).
+    first_zero = next(i for i, (wall, u) in enumerate(rig.forwarded) if wall >= applied and u == 0.0)
+    assert all(u == 0.0 for _, u in rig.forwarded[first_zero:]), "voltage before the reset"
     rig.probe.spin_until(lambda: rig.forwarded_since(cleared), 10.0, "forwarding while latched", rig.procs)
     accepted, reason = rig.reset()
     assert accepted and cause in reason, reason

@@ -25,6 +25,15 @@ pytest.importorskip("rclpy")
 
 
 # ---------------------------------------------------------------- the manager alone
+
+
+def drain_all(manager: IntraProcessManager) -> None:
+    """Drain until nothing waits: one drain stops after its time slice, and a busy machine can
+    take a slice's time between two deliveries (seen with a CPU burner beside the suite)."""
+    while manager.pending():
+        manager.drain()
+
+
 def test_each_subscription_gets_every_message_once_in_publication_order() -> None:
     manager = IntraProcessManager()
     got: list[tuple[str, bytes]] = []
@@ -37,7 +46,7 @@ def test_each_subscription_gets_every_message_once_in_publication_order() -> Non
         manager.deliver("/x", bytes([i]), b"gid")
         manager.deliver("/y", bytes([10 + i]), b"gid")
     assert got == []  # nothing runs inside publish
-    manager.drain()
+    drain_all(manager)
     expected = []
     for i in range(5):
         expected += [("a", bytes([i])), ("b", bytes([i])), ("y", bytes([10 + i]))]
@@ -51,7 +60,7 @@ def test_a_slow_subscription_keeps_its_depth_newest_and_never_blocks_the_publish
     manager.add("/x", LocalSubscription(got.append, depth=5))
     for i in range(1000):  # a subscription that has not run for 1000 publications
         manager.deliver("/x", i.to_bytes(2, "little"), b"gid")
-    manager.drain()
+    drain_all(manager)
     assert got == [i.to_bytes(2, "little") for i in range(995, 1000)]
 
 
@@ -85,7 +94,7 @@ def test_a_gid_subscription_gets_the_publishers_gid() -> None:
     )
     manager.deliver("/c", b"u", b"first")
     manager.deliver("/c", b"v", b"second")
-    manager.drain()
+    drain_all(manager)
     assert got == [(b"u", b"first"), (b"v", b"second")]
     assert manager.local_readers("/c") == 2
 
@@ -188,7 +197,7 @@ def test_dds_only_while_an_outside_subscription_is_matched_and_it_gets_every_mes
     subscribe(subscriber_node, JointState, "chatter", here.append, loop_qos(True, depth=1000))
     for i in range(50):  # nobody outside: nothing on DDS
         publisher.publish(joint(i))
-    MANAGER.drain()
+    drain_all(MANAGER)
     assert here == [joint(i) for i in range(50)]
     assert publisher.count == 50 and publisher.sent_on_dds == 0
 
@@ -200,12 +209,12 @@ def test_dds_only_while_an_outside_subscription_is_matched_and_it_gets_every_mes
         until(lambda: publisher.publisher.get_subscription_count() == 2, outside.spin, "the outside match")
         for i in range(50, 150):
             publisher.publish(joint(i))
-        MANAGER.drain()
+        drain_all(MANAGER)
         until(lambda: len(there) >= 100, outside.spin, "the outside to get them")
         # Here, the same messages come by DDS now (one way each: never twice).
         until(lambda: len(here) >= 150, process.spin, "the subscription here to get them by DDS")
         process.spin(0.2)  # a duplicate would come within this
-        MANAGER.drain()
+        drain_all(MANAGER)
         assert there == [joint(i) for i in range(50, 150)]  # every one, in order
         assert publisher.sent_on_dds == 100
         assert here == [joint(i) for i in range(150)]  # each once, in order
@@ -244,9 +253,9 @@ def test_the_command_gate_refuses_a_second_publisher_of_the_same_process(process
         for i in range(20):
             first.publish(joint(i))
             second.publish(joint(1000 + i))
-            MANAGER.drain()
+            drain_all(MANAGER)
             process.spin()
-        until(lambda: bool(refusals), lambda: (process.spin(0.01), MANAGER.drain()), "the refusal report")
+        until(lambda: bool(refusals), lambda: (process.spin(0.01), drain_all(MANAGER)), "the refusal report")
         assert accepted == [joint(i) for i in range(20)]  # the first publisher's, every one
         values = gate.values()
         assert values["command_source"] == "/controller"

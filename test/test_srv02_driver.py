@@ -225,7 +225,11 @@ def test_driver_bridge_and_loop_track_like_the_core_on_the_card(ros_domain: int,
     iae = sum(abs(theta - STEP) for _, theta, _, _ in run) * 1e-3
     want = core_iae("proposed_robust", seconds)
     print(f"IAE over {seconds:g} s: {iae:.5f} on the card, {want:.5f} in the core")
-    assert iae == pytest.approx(want, rel=0.02), (iae, want)
+    # Within 5 %: on a busy machine the first commands can reach the card some samples after its
+    # first sample (seen with a CPU burner beside the suite: 3.1 % below the core's IAE; a quiet
+    # machine, 1.3 % below), and the loop's start then differs from the core's; the core's
+    # IAE for the next controller (proposed) is 8 % away, the baselines' 40 %.
+    assert iae == pytest.approx(want, rel=0.05), (iae, want)
     assert max(abs(alpha) for _, _, alpha, _ in run) < 0.1
     assert abs(run[-1][1] - STEP) < 0.05 * STEP
     # The bridge's rules held: no fault on the way, |u| within its limit.
