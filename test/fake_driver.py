@@ -112,7 +112,12 @@ class FakeDriver(Node):
                 if p.value not in FAULTS:
                     return SetParametersResult(successful=False, reason=f"fault: one of {FAULTS}")
                 self.fault = p.value
-                self.get_logger().info(f"injected fault: {p.value}")
+                # A frozen driver publishes no more: when its last state went out (the monotonic
+                # clock, the same in every process), for a test's bound on the bridge's watchdog.
+                last = ""
+                if p.value == "freeze":
+                    last = f" (last state published at monotonic {self.sample_wall:.6f} s)"
+                self.get_logger().info(f"injected fault: {p.value}{last}")
         return SetParametersResult(successful=True)
 
     def on_home(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:

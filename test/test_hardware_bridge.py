@@ -380,7 +380,6 @@ class Rig:
         self.forwarded: list[tuple[float, float]] = []  # (monotonic, value) as the driver gets it
         self.applied: list[float] = []  # the voltage the driver reports on its JointState
         self.driver_state_walls: list[float] = []  # monotonic receipt of each driver JointState
-        self.driver_state_stamps: list[int] = []  # [ns] their stamps: the driver's clock at publication
         self.pub_command = node.create_publisher(JointState, "command", loop_qos(True, depth=100))
         self.pub_driver_state = node.create_publisher(JointState, "driver/joint_states", loop_qos(True, 100))
         self.pub_estop = node.create_publisher(Bool, "estop", ESTOP_QOS)
@@ -404,7 +403,6 @@ class Rig:
     def on_driver_state(self, msg: JointState) -> None:
         self.applied.append(msg.effort[0])
         self.driver_state_walls.append(time.monotonic())
-        self.driver_state_stamps.append(stamp_ns(msg.header.stamp))
 
     def send(self) -> None:
         if self.command is None:
@@ -590,30 +588,32 @@ def test_measurement_faults_latch_and_reset_only_when_clear(rig: Rig, fault: str
     lines = rig.log_count(cause)
     injected = time.monotonic()
     rig.set_fault(fault)
-    applied = time.monotonic()  # the driver has the fault (its parameter service answered)
     rig.wait_forwarded(injected, dead, f"0 V after {fault}")
     rig.status(injected, lambda s: s.level == 2 and cause in s.message, f"ERROR {cause}")
+    latched_seen = len(rig.forwarded)  # the bridge said it latched: what came so far came before
     if fault != "spike":  # a spike is over at the next sample; the others persist
         refused = rig.reset()
         assert not refused[0] and cause in refused[1], refused
     if fault == "freeze":
         zero_at = rig.first_forwarded(injected, dead)
         assert zero_at is not None
-        # The last state's own stamp (the system clock when the driver sent it, on the probe's
-        # monotonic clock): the bridge cannot have had it earlier, however late the probe's busy
-        # spin took it (seen with a CPU burner beside the suite: 22 ms after the probe's receipt).
-        to_monotonic = time.monotonic() - time.time()
-        last_state = max(rig.driver_state_stamps) * 1e-9 + to_monotonic
-        print(f"\nmeasurement watchdog: 0 V {check_watchdog_bound(last_state, zero_at[0])}")
+        # When the driver's last state went out, as the driver says (the monotonic clock is the
+        # same in every process): the bridge cannot have had it earlier, however late the probe's
+        # busy spin took it (seen with a CPU burner beside the suite: 22 ms after the probe's
+        # receipt; its stamp, start + k periods, drifted from the system clock by 5.6 ms).
+        said = re.findall(r"last state published at monotonic ([0-9.]+) s", rig.procs.log("fake_driver"))
+        assert said, rig.procs.log("fake_driver")[-2000:]
+        print(f"\nmeasurement watchdog: 0 V {check_watchdog_bound(float(said[-1]), zero_at[0])}")
     rig.set_fault("none")
     cleared = time.monotonic()
     rig.probe.spin_for(0.3)  # a window for what must not happen: voltage while latched
     rig.fresh_states()  # and the bridge has the clean measurements
     # The cause is gone, the fault stays latched: 0 V until the reset. Judged by order, not by
     # the probe's receipt times: the driver topic has one writer and arrives in order, so all
-    # that came after the first 0 V since the fault was sent after it (a busy probe can take a
-    # voltage sent before the fault well after it was sent: seen with a CPU burner beside it).
-    first_zero = next(i for i, (wall, u) in enumerate(rig.forwarded) if wall >= applied and u == 0.0)
+    # that came after the first 0 V taken once the bridge had said it latched was sent after
+    # that 0 V (a busy probe can take a voltage sent before the fault well after it was sent, and
+    # a starved probe's own commands can time out before the fault: both seen with a CPU burner).
+    first_zero = next(i for i, (_, u) in enumerate(rig.forwarded) if i >= latched_seen and u == 0.0)
     assert all(u == 0.0 for _, u in rig.forwarded[first_zero:]), "voltage before the reset"
     rig.probe.spin_until(lambda: rig.forwarded_since(cleared), 10.0, "forwarding while latched", rig.procs)
     accepted, reason = rig.reset()
