@@ -23,6 +23,8 @@ timeout and no more missed periods than the same run left alone.
 Usage::
 
     python bench/bench_introspection.py [--realtime-duration S] [--layouts single,separate]
+    python bench/bench_introspection.py --looks joiners,echo --timeline   # which look, and when
+    python bench/bench_introspection.py --set middleware_priority=40      # a loop parameter, both rows
     python bench/bench_introspection.py --look NAMESPACE   # (internal) the looking process
 
 Run it on an otherwise idle machine.
