@@ -23,10 +23,11 @@ test_nothing_unsafe_reaches_the_driver (hypothesis)
     Real time, one bridge (500 Hz, Float64MultiArray, command and measurement timeout 50 ms)
     and one fake driver (500 Hz, theta in encoder counts) shared by the tests; the probe plays
     the controller (commands at 200 Hz), the e-stop and the operator (reset_safety, the
-    driver's ``home``). Watchdog bounds are checked from the probe's view: from the last
-    command it sent (or the last driver state it saw) to the first 0 V it sees reach the
-    driver, not before the timeout and within timeout + 2 periods plus the deliveries its view
-    adds (``VIEW_SLACK``).
+    driver's ``home``). What reaches the driver is judged by when the bridge published it (the
+    DDS source timestamp), faults by when the bridge logged them, never by when the busy probe
+    took them. Watchdog bounds: from the last command the probe sent (or the last driver state
+    the driver says it published) to the first 0 V the bridge published, not before the timeout
+    and within timeout + 2 periods plus the delivery to the bridge (``VIEW_SLACK``).
 """
 
 from __future__ import annotations
@@ -66,6 +67,14 @@ PERIOD = 1.0 / RATE_HZ
 TIMEOUT = 0.05  # [s] command and measurement timeout of the bridge
 VOLTAGE_LIMIT = 10.0
 THETA_MAX = 0.3  # [rad] soft limit used in the real-time tests
+
+
+def published_at(info: dict) -> float:
+    """When the writer published a message (its DDS source timestamp, the system clock), on this
+    process's monotonic clock, the clock the tests mark their own steps with. A probe in a
+    normal-priority process takes messages late on a busy machine (seen with a CPU burner: 100 ms
+    and more); the publication time is the bridge's, which no lag of the probe moves."""
+    return info["source_timestamp"] * 1e-9 - (time.time() - time.monotonic())
 
 
 @pytest.fixture(scope="module")
@@ -284,11 +293,11 @@ def test_managed_bridge_forwards_only_while_active(probe: Probe, tmp_path: Path)
     extra = params_file(tmp_path, "managed.yaml", {"hardware_bridge": bridge, "fake_driver": common})
     args = ["--params-file", str(extra), "-r", f"__ns:={ns}"]
     node = probe.node
-    forwarded: list[tuple[float, float]] = []
+    forwarded: list[tuple[float, float]] = []  # (published_at, value): the bridge's own time
     sub = node.create_subscription(
         Float64MultiArray,
         f"{ns}/{COMMAND_TOPIC}",
-        lambda m: forwarded.append((time.monotonic(), m.data[0])),
+        lambda m, info: forwarded.append((published_at(info), m.data[0])),
         loop_qos(True, depth=1000),
     )
     pub = node.create_publisher(JointState, f"{ns}/command", loop_qos(True, depth=100))
@@ -336,21 +345,19 @@ def test_managed_bridge_forwards_only_while_active(probe: Probe, tmp_path: Path)
         assert transition(Transition.TRANSITION_ACTIVATE) and state() == "active"
         probe.spin_until(lambda: 2.0 in since(t_active), 5.0, "2 V at the driver", procs)
         assert since(t_active)[0] == 0.0  # forwarding starts from 0 V
+        t_requested = time.monotonic()
         assert transition(Transition.TRANSITION_DEACTIVATE)
-        # From the bridge's answer, not the request: what the probe took while it waited for the
-        # answer was sent before (seen in a loaded run: 24 such 2 V counted from the request).
+        # Judged by when the bridge published, not by when the probe took it: a busy probe takes
+        # 2 V sent before the request long after its answer (seen in CI: 21 of them).
         t_deactivated = time.monotonic()
         assert state() == "inactive"
-
-        def zeros_after_deactivate() -> int:
-            after = since(t_deactivated)
-            return len(after) - after.index(0.0) if 0.0 in after else 0
-
-        probe.spin_until(lambda: zeros_after_deactivate() > 100, 20.0, "100 periods deactivated", procs)
-        after = since(t_deactivated)
-        first_zero = after.index(0.0)
-        assert first_zero <= 3, after[:10]  # at once (a few 2 V still in flight when it answered)
-        assert set(after[first_zero:]) == {0.0}, set(after[first_zero:])
+        probe.spin_until(lambda: len(since(t_deactivated)) > 100, 20.0, "100 periods deactivated", procs)
+        # Nothing but 0 V once the bridge has answered, and from the first 0 V the transition
+        # sent on, 0 V only (at once: no voltage after it, whatever the probe's lag).
+        assert set(since(t_deactivated)) == {0.0}, set(since(t_deactivated))
+        during = since(t_requested)
+        first_zero = during.index(0.0)
+        assert set(during[first_zero:]) == {0.0}, during[: first_zero + 10]
         assert transition(Transition.TRANSITION_CLEANUP) and state() == "unconfigured"
         # What was in flight when it answered has arrived once the driver's topic was quiet for
         # 0.3 s (a bridge that kept sending fails here); then a window for what must not happen.
@@ -383,7 +390,7 @@ class Rig:
         self.command: float | None = None
         self.alternate = True  # flip the sign every 0.1 s: theta stays near zero
         self.last_sent = -math.inf
-        self.forwarded: list[tuple[float, float]] = []  # (monotonic, value) as the driver gets it
+        self.forwarded: list[tuple[float, float]] = []  # (published_at, value): the bridge's time
         self.applied: list[float] = []  # the voltage the driver reports on its JointState
         self.driver_state_walls: list[float] = []  # monotonic receipt of each driver JointState
         self.pub_command = node.create_publisher(JointState, "command", loop_qos(True, depth=100))
@@ -392,7 +399,7 @@ class Rig:
         node.create_subscription(
             Float64MultiArray,
             COMMAND_TOPIC,
-            lambda m: self.forwarded.append((time.monotonic(), *m.data)),
+            lambda m, info: self.forwarded.append((published_at(info), *m.data)),
             loop_qos(True, depth=1000),
         )
         node.create_subscription(
@@ -475,6 +482,21 @@ class Rig:
 
         return self.probe.spin_until(found, timeout, what, self.procs)
 
+    def said_at(self, cause: str, after: float) -> float:
+        """When the bridge logged ``cause`` last (the time on its log line, the system clock, on
+        this process's monotonic clock), waiting for a line stamped after ``after``. The bridge
+        logs a fault just after it has published the fault's first 0 V."""
+
+        def stamp() -> float | None:
+            found = re.findall(
+                rf"\[(\d+\.\d+)\] \[[^\]]*hardware_bridge\]: {re.escape(cause)}",
+                self.procs.log("hardware_bridge"),
+            )
+            t = float(found[-1]) - (time.time() - time.monotonic()) if found else -math.inf
+            return t if t >= after else None
+
+        return self.probe.spin_until(stamp, 5.0, f"the bridge's log line {cause!r}", self.procs)
+
     def log_count(self, cause: str) -> int:
         """Log lines of the bridge that start with ``cause`` (the fault's own line, not the
         lines of its clearing or of a reset)."""
@@ -515,8 +537,8 @@ def rig(probe: Probe, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]
         procs.stop()
 
 
-#: What the probe's view adds to the bridge's reaction: deliveries to the bridge and from it to
-#: the driver topic, and the probe's own spin (the bridge itself reacts within 2 periods).
+#: What the delivery of the last input to the bridge adds to its reaction (the bridge itself
+#: reacts within 2 periods; its 0 V is timed by its own publication).
 VIEW_SLACK = 0.05
 
 
@@ -596,7 +618,7 @@ def test_measurement_faults_latch_and_reset_only_when_clear(rig: Rig, fault: str
     rig.set_fault(fault)
     rig.wait_forwarded(injected, dead, f"0 V after {fault}")
     rig.status(injected, lambda s: s.level == 2 and cause in s.message, f"ERROR {cause}")
-    latched_seen = len(rig.forwarded)  # the bridge said it latched: what came so far came before
+    latched = rig.said_at(cause, injected)
     if fault != "spike":  # a spike is over at the next sample; the others persist
         refused = rig.reset()
         assert not refused[0] and cause in refused[1], refused
@@ -614,13 +636,12 @@ def test_measurement_faults_latch_and_reset_only_when_clear(rig: Rig, fault: str
     cleared = time.monotonic()
     rig.probe.spin_for(0.3)  # a window for what must not happen: voltage while latched
     rig.fresh_states()  # and the bridge has the clean measurements
-    # The cause is gone, the fault stays latched: 0 V until the reset. Judged by order, not by
-    # the probe's receipt times: the driver topic has one writer and arrives in order, so all
-    # that came after the first 0 V taken once the bridge had said it latched was sent after
-    # that 0 V (a busy probe can take a voltage sent before the fault well after it was sent, and
-    # a starved probe's own commands can time out before the fault: both seen with a CPU burner).
-    first_zero = next(i for i, (_, u) in enumerate(rig.forwarded) if i >= latched_seen and u == 0.0)
-    assert all(u == 0.0 for _, u in rig.forwarded[first_zero:]), "voltage before the reset"
+    # The cause is gone, the fault stays latched: 0 V until the reset. Judged by the bridge's
+    # own times (its log line of the fault, its publications), not by the probe's receipts: a
+    # busy probe takes a voltage sent before the fault well after it was sent, and a starved
+    # probe's own commands can time out before the fault (both seen with a CPU burner).
+    held = [u for w, u in rig.forwarded if w >= latched]
+    assert held and all(u == 0.0 for u in held), "voltage before the reset"
     rig.probe.spin_until(lambda: rig.forwarded_since(cleared), 10.0, "forwarding while latched", rig.procs)
     accepted, reason = rig.reset()
     assert accepted and cause in reason, reason
