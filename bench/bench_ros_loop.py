@@ -147,10 +147,12 @@ while time.monotonic() < end:
 """
 
 
-def cross_process_ping_pong(round_trips: int = 3000) -> float:
-    """Median round trip [s] of a reliable serialized JointState ping-pong between this process
-    and a child (each on an EventsExecutor): the floor of one delivery out and one back across
-    processes, what the ``separate`` layout pays on each of its hops."""
+@contextlib.contextmanager
+def _beside_a_child(name: str) -> Iterator[tuple[Any, Any, Any, bytes, Any]]:
+    """A node on an EventsExecutor in this process, a reliable publisher of a serialized
+    JointState on ``bench_xping`` and a child process answering it (``PONG``): yields
+    (node, executor, publisher, payload, qos); the child is killed and the context shut down
+    after."""
     import rclpy
     from rclpy.experimental import EventsExecutor
     from rclpy.node import Node
@@ -161,13 +163,13 @@ def cross_process_ping_pong(round_trips: int = 3000) -> float:
     child = subprocess.Popen([sys.executable, "-c", PONG, "90"])
     context = rclpy.Context()
     rclpy.init(context=context, args=[])
-    node = Node("bench_xping", context=context, start_parameter_services=False)
+    node = Node(name, context=context, start_parameter_services=False)
     executor = EventsExecutor(context=context)
     try:
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         publisher = node.create_publisher(JointState, "bench_xping", qos)
         payload = serialize_message(JointState(name=["servo"], position=[0.5]))
-        return _median_round_trip(executor, node, publisher, payload, "bench_xpong", qos, True, round_trips)
+        yield node, executor, publisher, payload, qos
     finally:
         child.kill()
         child.wait()
@@ -176,27 +178,20 @@ def cross_process_ping_pong(round_trips: int = 3000) -> float:
         rclpy.try_shutdown(context=context)
 
 
+def cross_process_ping_pong(round_trips: int = 3000) -> float:
+    """Median round trip [s] of a reliable serialized JointState ping-pong between this process
+    and a child (each on an EventsExecutor): the floor of one delivery out and one back across
+    processes, what the ``separate`` layout pays on each of its hops."""
+    with _beside_a_child("bench_xping") as (node, executor, publisher, payload, qos):
+        return _median_round_trip(executor, node, publisher, payload, "bench_xpong", qos, True, round_trips)
+
+
 def cross_process_publish(publishes: int = 3000) -> float:
     """Median time [s] the publishing thread spends in one reliable publication of a serialized
     JointState that a subscription in another process takes: what each recorded message costs the
     loop's thread when the recorder is in a process of its own (``composed`` + recorder)."""
-    import rclpy
-    from rclpy.experimental import EventsExecutor
-    from rclpy.node import Node
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from rclpy.serialization import serialize_message
-    from sensor_msgs.msg import JointState
-
-    child = subprocess.Popen([sys.executable, "-c", PONG, "90"])
-    context = rclpy.Context()
-    rclpy.init(context=context, args=[])
-    node = Node("bench_xpublish", context=context, start_parameter_services=False)
-    executor = EventsExecutor(context=context)
-    executor.add_node(node)
-    try:
-        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        publisher = node.create_publisher(JointState, "bench_xping", qos)
-        payload = serialize_message(JointState(name=["servo"], position=[0.5]))
+    with _beside_a_child("bench_xpublish") as (node, executor, publisher, payload, _):
+        executor.add_node(node)
         end = time.monotonic() + 30.0
         while publisher.get_subscription_count() == 0 and time.monotonic() < end:
             executor.spin_once(timeout_sec=0.01)
@@ -207,12 +202,6 @@ def cross_process_publish(publishes: int = 3000) -> float:
             times.append(time.perf_counter() - start)
             executor.spin_once(timeout_sec=0)  # the acknowledgements, as the loop's executor takes them
         return statistics.median(times[100:])
-    finally:
-        child.kill()
-        child.wait()
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
 
 
 def recorded_per_sample(bag: Path, steps: float) -> float:

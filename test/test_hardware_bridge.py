@@ -623,15 +623,13 @@ def test_measurement_faults_latch_and_reset_only_when_clear(rig: Rig, fault: str
         refused = rig.reset()
         assert not refused[0] and cause in refused[1], refused
     if fault == "freeze":
-        zero_at = rig.first_forwarded(injected, dead)
-        assert zero_at is not None
-        # When the driver's last state went out, as the driver says (the monotonic clock is the
-        # same in every process): the bridge cannot have had it earlier, however late the probe's
-        # busy spin took it (seen with a CPU burner beside the suite: 22 ms after the probe's
-        # receipt; its stamp, start + k periods, drifted from the system clock by 5.6 ms).
+        # From the driver's own word on when its last state went out (the monotonic clock is the
+        # same in every process) to the bridge's on when it latched (its log line, just after the
+        # latch's first 0 V): not the probe's receipts, and not the first 0 V since the injection,
+        # which a starved probe's own commands can make a command timeout (seen in CI).
         said = re.findall(r"last state published at monotonic ([0-9.]+) s", rig.procs.log("fake_driver"))
         assert said, rig.procs.log("fake_driver")[-2000:]
-        print(f"\nmeasurement watchdog: 0 V {check_watchdog_bound(float(said[-1]), zero_at[0])}")
+        print(f"\nmeasurement watchdog: 0 V {check_watchdog_bound(float(said[-1]), latched)}")
     rig.set_fault("none")
     cleared = time.monotonic()
     rig.probe.spin_for(0.3)  # a window for what must not happen: voltage while latched

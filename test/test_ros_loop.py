@@ -454,8 +454,12 @@ def test_realtime_in_separate_processes_starts_once_the_loop_can_close(
     """One process a node, real time: the controller advertises its command only with its first
     set point, so the simulator's run starts once the loop can close. Before, the run started
     while the set point was still on its way across processes and the plant held 0 V at full
-    error for 0.16-0.3 s: the recorded IAE was 1.24-1.72 x the core's. Truth: the sample of the
-    first command that is not 0 V (the core's first is not 0 V), and the step reached."""
+    error for 0.16-0.3 s: the recorded IAE was 1.24-1.72 x the core's. Truth: the controller
+    answered the run's first sample (a controller without its set point answers none), a
+    command that is not 0 V reached the plant (the core's first is not 0 V), and the step
+    reached."""
+    from egeso_smc_ros.runs.bag import read_bag
+
     duration = 4.0
     ref = core_sampled("slfm", "proposed", duration)
     res = realtime_slfm_run(tmp_path, duration, "separate")
@@ -463,14 +467,18 @@ def test_realtime_in_separate_processes_starts_once_the_loop_can_close(
     ref_iae = ref.indices()["IAE"]
     late = res.loop["late_commands"] / res.loop["steps"]
     print(f"\nseparate, real time: IAE {iae:.4f} = {iae / ref_iae:.4f} x core; late {100 * late:.2f} %")
-    # Some samples at 0 V at most (the first command's own way: 1-5 periods on a quiet machine,
-    # more on a loaded one), not the 160-300 of a run that started before its set point or
-    # before the command publisher was matched (39): the bound tells the two apart, not how
-    # fast this machine delivers a first message.
+    # Judged by the samples the commands answer (their stamps), not by how many periods the
+    # first command took to reach the plant: that is the machine's (1-5 periods on a quiet
+    # machine; 88 in CI, the plant's DDS receive thread at normal priority beside another test),
+    # while a run that started before its set point has no command for its first samples at all.
+    bag = read_bag(tmp_path / "bag", ["measurement", "command"])
+    first_sample = bag.messages("measurement")[0].stamp_ns
+    answered = [m.stamp_ns for m in bag.messages("command")]
+    assert answered and answered[0] == first_sample, (first_sample, answered[:5])
     assert ref.u[0] != 0.0
     first = int(np.argmax(res.u != 0.0))
     print(f"first command at sample {first}")
-    assert np.any(res.u != 0.0) and first <= 50, res.u[:60]
+    assert np.any(res.u != 0.0), "no command but 0 V reached the plant"
     # Not the IAE within a few %: late commands (0.7-12 % of the periods across processes here)
     # moved it by up to 14 % in one run of eight. It tracks: the end is within 2 % of the step.
     assert abs(res.y[-1] - res.r[-1]) < 0.02 * abs(res.r[-1])

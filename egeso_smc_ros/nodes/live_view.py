@@ -55,6 +55,9 @@ JOINT_STATE = "sensor_msgs/msg/JointState"
 DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
 #: [s] between two re-sends of the robot description (a viewer subscribing later gets it).
 DESCRIPTION_PERIOD = 2.0
+#: [s] without a message after which a stopping live view has served all it was sent (the
+#: recorder's rule; it also leaves the server's threads that long to send the last ones).
+QUIET = 0.05
 
 
 class LiveView(Node):
@@ -63,6 +66,7 @@ class LiveView(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(kwargs.pop("node_name", "live_view"), **kwargs)
         self.params = params = declare_parameters(self, LiveViewParameters)
+        self.finish_timeout = params.finish_timeout  # the runner's drain budget
         self.fox = importlib.import_module("foxglove")  # here only: the package runs without it
         self.fox_context = self.fox.Context()
         self.latest_ns = 0
@@ -211,6 +215,20 @@ class LiveView(Node):
             values["parameters of"] = self.bridge.target
             values["parameters shown"] = ", ".join(sorted(self.bridge.values))
         self.diagnostics.publish(OK, f"serving on port {self.port}", values, self.latest_ns)
+
+    def drain(self, executor: Any) -> None:
+        """At the stop: serve what the subscriptions still hold (until ``QUIET`` s pass without
+        a message, or ``finish_timeout``), then close. A viewer of a run that ends gets its last
+        samples: the process is stopped with the loop, whose last messages can still be on their
+        way to this one (seen on a busy machine: the last 68 ms of a lockstep run)."""
+        deadline = time.monotonic() + self.finish_timeout
+        quiet_since, seen = time.monotonic(), sum(self.received.values())
+        while time.monotonic() < deadline and time.monotonic() - quiet_since < QUIET:
+            executor.spin_once(timeout_sec=0.01)
+            total = sum(self.received.values())
+            if total != seen:
+                quiet_since, seen = time.monotonic(), total
+        self.close()
 
     def close(self) -> None:
         """Stop the server (its viewers are disconnected)."""

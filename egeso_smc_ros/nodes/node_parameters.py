@@ -339,6 +339,13 @@ class LiveViewParameters:
         choices=LIVE_RELIABILITY,
     )
     queue_depth: int = parameter(1000, "history of each subscription", low=1, high=100000)
+    finish_timeout: float = parameter(
+        2.0,
+        "on SIGINT/SIGTERM: serve what the subscriptions still hold for at most",
+        low=0.0,
+        high=600.0,
+        unit="s",
+    )
     message_backlog: int = parameter(
         1024, "messages queued for each viewer: a slow viewer loses its oldest", low=1, high=10**7
     )
