@@ -253,8 +253,7 @@ def run_closed_loop(
             if bag is not None:
                 _wait_for_recorder(executor, record)
         finally:
-            # The recorder and the live view first, while the publishers are still up; they
-            # take what is pending (a viewer gets the run's last samples, as the bag does).
+            # The recorder and the live view first, while the publishers are up: they take what is pending.
             with_recorder = {k: v for k, v in procs.items() if "recorder" in k or k == "live_view"}
             exit_codes = _stop(with_recorder, grace=15.0)
             exit_codes.update(_stop({k: v for k, v in procs.items() if k not in with_recorder}))
