@@ -112,6 +112,26 @@ def test_realtime_covers_every_period_since_the_last_tick_with_the_command_held(
     assert s.begin_sample() == 5 * 10**9 + 3 * DT_NS
 
 
+def test_a_late_tick_past_the_end_misses_only_the_periods_of_the_run() -> None:
+    """Samples 0..5 (duration 5 periods): 0 and 1 published, then a tick 9 periods late. The
+    run ends within it: samples 2-5 were missed, not the 8 periods the clock counted (seen on a
+    busy machine: a 0.98 s stall near the end made published + missed 2602 of 2001 samples)."""
+    s = stepper(duration=5 * DT, command_timeout=1.0)
+    s.start_realtime(100.0, start_ns=0)
+    published = [s.begin_sample()]
+    assert s.run_periods(0.0, s.due_periods(100.0 + DT)) is Step.STEPPED
+    published.append(s.begin_sample())
+    periods = s.due_periods(100.0 + 10.2 * DT)
+    assert periods == 9 and s.period_clock.missed == 8
+    assert s.run_periods(0.0, periods) is Step.END
+    assert s.period_clock.missed == 4 and len(published) + s.period_clock.missed == 6
+    # On time to the end: the last tick finds the end and misses nothing.
+    s = stepper(duration=2 * DT, command_timeout=1.0)
+    s.start_realtime(100.0, start_ns=0)
+    steps = [s.run_periods(0.0, s.due_periods(100.0 + k * DT)) for k in (1, 2, 3)]
+    assert steps == [Step.STEPPED, Step.STEPPED, Step.END] and s.period_clock.missed == 0
+
+
 def test_realtime_holds_zero_after_the_command_timeout_and_says_so() -> None:
     s = stepper(command_timeout=0.05)
     assert s.status(0.0, realtime=True) == ("ok", "running: no command yet, holding 0 V")

@@ -167,6 +167,9 @@ def core_iae(key: str, seconds: float, delay: int = 2) -> float:
 
 
 # ---------------------------------------------------------------- slow: processes
+#: A loaded test machine may stall a process for longer than the shipped 0.1 s: what the tests
+#: here judge is where the voltage ends and how the loop tracks, not how soon the card gives up.
+RELAXED = ["-p", "buffer_seconds:=2.0", "-p", "watchdog_timeout:=1.0"]
 
 
 def _processes(folder: Path, log: Path, fail: str = "") -> object:
@@ -197,7 +200,10 @@ def _wait_log(log: Path, done: object, timeout: float, procs: object, probe: obj
 @pytest.mark.slow
 @pytest.mark.ros
 def test_driver_bridge_and_loop_track_like_the_core_on_the_card(ros_domain: int, tmp_path: Path) -> None:
-    """hardware_quanser.yaml as shipped (controller proposed_robust), the gauge gain the card's."""
+    """hardware_quanser.yaml as shipped (controller proposed_robust), the gauge gain the card's;
+    the card's watchdog relaxed as in ``_driver`` (what this test judges is the tracking: with a
+    CPU burner and a real-time launch beside it the process once stalled past the shipped 0.1 s,
+    and the card held 0 V and the driver stopped, as they should)."""
     log, seconds = tmp_path / "card.log", 3.0
     procs = _processes(tmp_path, log)
     nodes = ["srv02_driver", "hardware_bridge", "observer", "controller", "reference_generator"]
@@ -207,6 +213,7 @@ def test_driver_bridge_and_loop_track_like_the_core_on_the_card(ros_domain: int,
             str(CONFIG / "slfm.yaml"),
             "--params-file",
             str(CONFIG / "hardware_quanser.yaml"),
+            *RELAXED,
         ]
         procs.start_module("composed", "egeso_smc_ros.nodes.composed", *nodes, "--ros-args", *files)  # type: ignore[attr-defined]
 
@@ -240,10 +247,7 @@ def test_driver_bridge_and_loop_track_like_the_core_on_the_card(ros_domain: int,
 
 
 def _driver(procs: object, *params: str) -> None:
-    # A loaded test machine may stall a process for longer than the shipped 0.1 s: what the
-    # tests here judge is where the voltage ends, not how soon.
-    relaxed = ["-p", "buffer_seconds:=2.0", "-p", "watchdog_timeout:=1.0"]
-    procs.start_node("srv02_driver", [*relaxed, *params])  # type: ignore[attr-defined]
+    procs.start_node("srv02_driver", [*RELAXED, *params])  # type: ignore[attr-defined]
 
 
 @pytest.fixture

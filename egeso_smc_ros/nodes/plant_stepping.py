@@ -223,8 +223,11 @@ class PlantStepper:
 
     def run_periods(self, u: float, periods: int) -> Step:
         """Integrate ``periods`` periods with u held (late ticks: the physics never waits)."""
-        for _ in range(periods):
+        for done in range(periods):
             if self.end_reached():
+                # The run ended within this tick: only the periods up to its end were missed (the
+                # clock counted all but one), so published + missed stays the run's samples.
+                self.period_clock.missed += done - (periods - 1)
                 return Step.END
             self.advance(u)
             if self.finished:
