@@ -69,12 +69,18 @@ VOLTAGE_LIMIT = 10.0
 THETA_MAX = 0.3  # [rad] soft limit used in the real-time tests
 
 
+def on_monotonic(system_s: float) -> float:
+    """A time of the system clock (a DDS source timestamp, a ROS log line's stamp) on the
+    monotonic clock, the one the tests mark their own steps with."""
+    return system_s - (time.time() - time.monotonic())
+
+
 def published_at(info: dict) -> float:
-    """When the writer published a message (its DDS source timestamp, the system clock), on this
-    process's monotonic clock, the clock the tests mark their own steps with. A probe in a
-    normal-priority process takes messages late on a busy machine (seen with a CPU burner: 100 ms
-    and more); the publication time is the bridge's, which no lag of the probe moves."""
-    return info["source_timestamp"] * 1e-9 - (time.time() - time.monotonic())
+    """When the writer published a message (its DDS source timestamp), on the monotonic clock. A
+    probe in a normal-priority process takes messages late on a busy machine (seen with a CPU
+    burner: 100 ms and more); the publication time is the bridge's, which no lag of the probe
+    moves."""
+    return on_monotonic(info["source_timestamp"] * 1e-9)
 
 
 @pytest.fixture(scope="module")
@@ -492,7 +498,7 @@ class Rig:
                 rf"\[(\d+\.\d+)\] \[[^\]]*hardware_bridge\]: {re.escape(cause)}",
                 self.procs.log("hardware_bridge"),
             )
-            t = float(found[-1]) - (time.time() - time.monotonic()) if found else -math.inf
+            t = on_monotonic(float(found[-1])) if found else -math.inf
             return t if t >= after else None
 
         return self.probe.spin_until(stamp, 5.0, f"the bridge's log line {cause!r}", self.procs)
@@ -547,13 +553,13 @@ VIEW_SLACK = 0.05
 STATE_VIEW_LAG = 0.010
 
 
-def check_watchdog_bound(last_input: float, zero_at: float, input_lag: float = 0.0) -> str:
-    """From the last input the probe saw leave (or arrive, for the driver's states) to 0 V at the
-    driver: not before the timeout — the bridge got a command the probe sent no earlier, and a
-    driver state at most ``input_lag`` earlier than the probe — and within timeout + 2 periods of
-    the bridge's ticks, plus the deliveries the probe's view adds."""
+def check_watchdog_bound(last_input: float, zero_at: float) -> str:
+    """From the last input (the probe's last command as it sent it, or the driver's last state as
+    the driver says it published it) to the bridge's 0 V (its publication, or its log line of the
+    latch): not before the timeout — the bridge got the input no earlier — and within timeout +
+    2 periods of the bridge's ticks, plus the input's delivery to the bridge."""
     seen = zero_at - last_input
-    lower = TIMEOUT - 0.005 - input_lag
+    lower = TIMEOUT - 0.005
     assert seen > lower, f"0 V {seen * 1e3:.1f} ms after the last input: before the timeout"
     assert seen <= TIMEOUT + 2 * PERIOD + VIEW_SLACK, f"0 V only {seen * 1e3:.1f} ms after the last input"
     return f"{seen * 1e3:.1f} ms (timeout {TIMEOUT * 1e3:.0f} ms + 2 periods + deliveries)"

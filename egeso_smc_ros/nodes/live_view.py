@@ -49,15 +49,12 @@ from .messages import steady_clock
 from .node_parameters import GAIN_SPECS, LiveViewParameters
 from .parameters import LOCKSTEP, declare_parameters
 from .qos import DIAGNOSTICS_QOS
-from .runner import run_node
+from .runner import run_node, spin_until_quiet
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
 #: [s] between two re-sends of the robot description (a viewer subscribing later gets it).
 DESCRIPTION_PERIOD = 2.0
-#: [s] without a message after which a stopping live view has served all it was sent (the
-#: recorder's rule; it also leaves the server's threads that long to send the last ones).
-QUIET = 0.05
 
 
 class LiveView(Node):
@@ -217,17 +214,12 @@ class LiveView(Node):
         self.diagnostics.publish(OK, f"serving on port {self.port}", values, self.latest_ns)
 
     def drain(self, executor: Any) -> None:
-        """At the stop: serve what the subscriptions still hold (until ``QUIET`` s pass without
-        a message, or ``finish_timeout``), then close. A viewer of a run that ends gets its last
-        samples: the process is stopped with the loop, whose last messages can still be on their
-        way to this one (seen on a busy machine: the last 68 ms of a lockstep run)."""
-        deadline = time.monotonic() + self.finish_timeout
-        quiet_since, seen = time.monotonic(), sum(self.received.values())
-        while time.monotonic() < deadline and time.monotonic() - quiet_since < QUIET:
-            executor.spin_once(timeout_sec=0.01)
-            total = sum(self.received.values())
-            if total != seen:
-                quiet_since, seen = time.monotonic(), total
+        """At the stop: serve what the subscriptions still hold (until 50 ms pass without a
+        message, the recorder's rule, or ``finish_timeout``), then close. A viewer of a run that
+        ends gets its last samples: the process is stopped with the loop, whose last messages can
+        still be on their way to this one (seen on a busy machine: the last 68 ms of a lockstep
+        run); the quiet also leaves the server's threads that long to send the last ones."""
+        spin_until_quiet(executor, lambda: sum(self.received.values()), self.finish_timeout)
         self.close()
 
     def close(self) -> None:

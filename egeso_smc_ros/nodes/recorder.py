@@ -34,7 +34,7 @@ from .node_parameters import RecorderParameters
 from .parameters import declare_parameters
 from .qos import RECORDER_LAG
 from .recorded import RecordedPublisher, Tap, local_publishers
-from .runner import run_node
+from .runner import run_node, spin_until_quiet
 
 #: [s] between two type checks, each of one recorded topic in turn.
 TYPE_CHECK_PERIOD = 0.1
@@ -254,11 +254,7 @@ class Recorder(Node):
         ``finish_timeout``), then close the bag."""
         deadline = time.monotonic() + self.finish_timeout
         self.discover(final=True)  # a topic still unsubscribed: its publisher's history, if there
-        quiet_since, seen = time.monotonic(), self.writer.total
-        while time.monotonic() < deadline and time.monotonic() - quiet_since < 0.05:
-            executor.spin_once(timeout_sec=0.01)
-            if self.writer.total != seen:
-                quiet_since, seen = time.monotonic(), self.writer.total
+        spin_until_quiet(executor, lambda: self.writer.total, max(0.0, deadline - time.monotonic()))
         self.close()
 
     def close(self) -> None:

@@ -120,6 +120,19 @@ def spin_until(
             return
 
 
+def spin_until_quiet(
+    executor: Executor, taken: Callable[[], int], budget: float, quiet: float = 0.05
+) -> None:
+    """A draining node's wait at the stop (the recorder's, the live view's): spin until ``quiet``
+    s pass without ``taken()`` (its count of messages taken) changing, or ``budget`` s in all."""
+    deadline = time.monotonic() + budget
+    quiet_since, seen = time.monotonic(), taken()
+    while time.monotonic() < deadline and time.monotonic() - quiet_since < quiet:
+        executor.spin_once(timeout_sec=0.01)
+        if taken() != seen:
+            quiet_since, seen = time.monotonic(), taken()
+
+
 def wait_for_acks(nodes: Sequence[Node], budget: float = ACK_BUDGET) -> None:
     """Give reliable publishers up to ``budget`` s in all to have their last messages
     acknowledged (a recorder in another process gets the final samples)."""
